@@ -1,0 +1,191 @@
+"""Exception hierarchy of constrained-control.
+
+Every error the toolkit raises on bad input derives from :class:`ConstrainedControlError`.
+Each subclass carries the data that explains it (the valid names, the condition number,
+the residual ...) as attributes, and its message is one line that names the problem and
+says how to fix it. The CLI prints that line and exits with code 2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+
+class ConstrainedControlError(Exception):
+    """Root of every error raised by constrained-control on bad input or a failed run."""
+
+
+class SpecError(ConstrainedControlError):
+    """A scenario spec (TOML) is missing, malformed or invalid.
+
+    Attributes:
+        path: The spec file (or ``"<dict>"`` when built from a mapping).
+        location: Where in the spec, e.g. ``"[[constraint]] #2, key 'radius'"``.
+    """
+
+    def __init__(self, path: str, location: str, problem: str) -> None:
+        self.path = path
+        self.location = location
+        self.problem = problem
+        where = f"{path}: {location}: " if location else f"{path}: "
+        super().__init__(where + problem)
+
+
+class RobotLoadError(ConstrainedControlError):
+    """A URDF could not be read or turned into a Pinocchio model.
+
+    Attributes:
+        path: The URDF file.
+    """
+
+    def __init__(self, path: str, problem: str) -> None:
+        self.path = path
+        self.problem = problem
+        super().__init__(f"URDF {path}: {problem}")
+
+
+class UnknownExampleRobot(ConstrainedControlError):
+    """The named example-robot-data robot does not exist.
+
+    Attributes:
+        name: The name asked for.
+        available: The names that exist.
+    """
+
+    def __init__(self, name: str, available: Sequence[str]) -> None:
+        self.name = name
+        self.available = list(available)
+        super().__init__(
+            f"unknown example robot {name!r}; choose one of: {', '.join(self.available)}"
+        )
+
+
+class UnsupportedModel(ConstrainedControlError):
+    """The model has joints the reduction cannot handle (nq != nv).
+
+    Attributes:
+        joints: Names of the offending joints.
+    """
+
+    def __init__(self, joints: Sequence[str], problem: str) -> None:
+        self.joints = list(joints)
+        super().__init__(problem)
+
+
+class _UnknownName(ConstrainedControlError):
+    kind = "name"
+    hint = ""
+
+    def __init__(self, name: str, valid: Sequence[str]) -> None:
+        self.name = name
+        self.valid = list(valid)
+        super().__init__(
+            f"unknown {self.kind} {name!r}{self.hint}; valid {self.kind}s: {', '.join(self.valid)}"
+        )
+
+
+class FrameNotFound(_UnknownName):
+    """A constraint names a frame the model does not have.
+
+    Attributes:
+        name: The frame asked for.
+        valid: The model's frame names.
+    """
+
+    kind = "frame"
+
+
+class JointNotFound(_UnknownName):
+    """A locked joint or force coordinate names a joint the model does not have.
+
+    Attributes:
+        name: The joint asked for.
+        valid: The joint names that could be meant.
+    """
+
+    kind = "joint"
+
+
+class InvalidConstraint(ConstrainedControlError):
+    """A constraint's geometry is invalid (zero normal, negative radius, NaN ...)."""
+
+
+class InfeasibleConstraint(ConstrainedControlError):
+    """No configuration satisfying Φ(q) = 0 could be found from the given start.
+
+    Attributes:
+        residual: ‖Φ‖ [m] where the Newton iteration stopped.
+        iterations: Iterations spent.
+    """
+
+    def __init__(self, residual: float, iterations: int, problem: str) -> None:
+        self.residual = residual
+        self.iterations = iterations
+        super().__init__(problem)
+
+
+class RankDeficientConstraint(ConstrainedControlError):
+    """The constraint Jacobian J (m × nv) does not have full row rank m.
+
+    Attributes:
+        rank: Numerical rank of J.
+        rows: Number of constraint rows m.
+        singular_values: Singular values of J.
+    """
+
+    def __init__(self, rank: int, rows: int, singular_values: Sequence[float], problem: str) -> None:
+        self.rank = rank
+        self.rows = rows
+        self.singular_values = list(singular_values)
+        super().__init__(problem)
+
+
+class SingularPartition(ConstrainedControlError):
+    """The force-coordinate block J1 (m × m) is singular or ill-conditioned.
+
+    Attributes:
+        condition_number: cond(J1) (inf when exactly singular).
+        force_coordinates: Joint names of the force coordinates q1.
+    """
+
+    def __init__(
+        self, condition_number: float, force_coordinates: Sequence[str], problem: str
+    ) -> None:
+        self.condition_number = condition_number
+        self.force_coordinates = list(force_coordinates)
+        super().__init__(problem)
+
+
+class StateError(ConstrainedControlError):
+    """A state (q, v, τ) has the wrong shape or is not finite."""
+
+
+class InvalidPartition(ConstrainedControlError):
+    """The user's force coordinates are not m distinct joints of the model.
+
+    Attributes:
+        force_coordinates: The names given.
+        rows: Number of constraint rows m they must match.
+    """
+
+    def __init__(self, force_coordinates: Sequence[str], rows: int, problem: str) -> None:
+        self.force_coordinates = list(force_coordinates)
+        self.rows = rows
+        super().__init__(problem)
+
+
+class TooManyConstraints(ConstrainedControlError):
+    """The constraint rows leave no motion: m ≥ nv.
+
+    Attributes:
+        rows: Number of constraint rows m.
+        nv: Number of joints.
+    """
+
+    def __init__(self, rows: int, nv: int) -> None:
+        self.rows = rows
+        self.nv = nv
+        super().__init__(
+            f"{rows} constraint rows on a robot with {nv} joints leave no motion on the "
+            f"manifold (need m < nv); remove constraints or unlock joints"
+        )

@@ -1,0 +1,179 @@
+"""A scenario: a robot, its constraint, its reduced dynamics and a start state.
+
+:func:`load_scenario` builds one from a TOML spec (:mod:`constrained_control.spec`);
+:meth:`Scenario.from_dict` from a mapping of the same shape; or compose the pieces
+directly from :mod:`~constrained_control.robot`, :mod:`~constrained_control.constraint`
+and :mod:`~constrained_control.reduced`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .constraint import (
+    Circle,
+    ConstraintSet,
+    Cylinder,
+    FrameConstraint,
+    Line,
+    Plane,
+    Point,
+    Sphere,
+    Surface,
+)
+from .errors import ConstrainedControlError, JointNotFound, SpecError
+from .reduced import ReducedDynamics
+from .robot import Robot, load_robot
+from .spec import (
+    CircleSpec,
+    CylinderSpec,
+    LineSpec,
+    PlaneSpec,
+    PointSpec,
+    ScenarioSpec,
+    SphereSpec,
+    read_spec,
+    validate_spec,
+)
+
+
+def build_surface(spec: Any) -> Surface:
+    """Turn a validated ``[[constraint]]`` table into its surface object."""
+    if isinstance(spec, PlaneSpec):
+        return Plane(spec.point, spec.normal)
+    if isinstance(spec, SphereSpec):
+        return Sphere(spec.center, spec.radius)
+    if isinstance(spec, CylinderSpec):
+        return Cylinder(spec.center, spec.axis, spec.radius)
+    if isinstance(spec, CircleSpec):
+        return Circle(spec.center, spec.normal, spec.radius)
+    if isinstance(spec, LineSpec):
+        return Line(spec.point, spec.direction)
+    if isinstance(spec, PointSpec):
+        return Point(spec.point)
+    raise TypeError(f"not a constraint spec: {spec!r}")
+
+
+@dataclass(eq=False)
+class Scenario:
+    """Everything a run needs, built and checked.
+
+    Attributes:
+        robot: The robot (``robot.model`` is the Pinocchio model after locking).
+        constraint: The stacked constraint Φ(q) = 0.
+        dynamics: The reduced dynamics (owns Pinocchio's Data).
+        q0: Start configuration on the manifold (nq,).
+        spec: The validated spec (None when built without one).
+        path: The spec file (None when built without one).
+    """
+
+    robot: Robot
+    constraint: ConstraintSet
+    dynamics: ReducedDynamics
+    q0: np.ndarray
+    spec: ScenarioSpec | None = None
+    path: Path | None = None
+
+    @classmethod
+    def from_spec(
+        cls, spec: ScenarioSpec, base_dir: Path, path: Path | None = None
+    ) -> Scenario:
+        """Build from a validated spec; relative paths are taken relative to ``base_dir``.
+
+        Raises:
+            ConstrainedControlError: Any problem, its message prefixed with the spec file
+                and the table it comes from.
+        """
+        where = str(path) if path is not None else "<dict>"
+        with _context(f"{where}: [robot]"):
+            robot = load_robot(
+                spec.robot.urdf,
+                example=spec.robot.example,
+                locked_joints=spec.robot.locked_joints,
+                gravity=spec.robot.gravity,
+                package_dirs=spec.robot.package_dirs,
+                base_dir=base_dir,
+            )
+        items = []
+        for i, c in enumerate(spec.constraint):
+            with _context(f"{where}: [[constraint]] #{i + 1}"):
+                robot.frame_id(c.frame)
+                items.append(FrameConstraint(c.frame, build_surface(c)))
+        constraint = ConstraintSet(robot, items)
+        with _context(f"{where}: [partition] force_coordinates"):
+            dynamics = ReducedDynamics(
+                robot, constraint, force_coordinates=spec.partition.force_coordinates
+            )
+        with _context(f"{where}: [initial]"):
+            q = _initial_configuration(robot, spec)
+        with _context(f"{where}: [initial] (projecting onto the constraint)"):
+            q0 = dynamics.project(q)
+            dynamics.compute(q0)  # refuses a singular fixed partition at the start
+        return cls(robot, constraint, dynamics, q0, spec, path)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], base_dir: str | Path = ".") -> Scenario:
+        """Build from a mapping shaped like the TOML spec."""
+        return cls.from_spec(validate_spec(data), Path(base_dir))
+
+
+def _initial_configuration(robot: Robot, spec: ScenarioSpec) -> np.ndarray:
+    init = spec.initial
+    if init.q is not None:
+        if len(init.q) != robot.nq:
+            raise SpecError(
+                "spec",
+                "[initial]",
+                f"key 'q' has {len(init.q)} values, the robot has nq = {robot.nq} "
+                f"({', '.join(robot.joint_names)})",
+            )
+        return np.array(init.q, dtype=float)
+    q = robot.neutral()
+    for name, value in (init.joints or {}).items():
+        if name not in robot.joint_names_v:
+            raise JointNotFound(name, robot.joint_names_v)
+        q[robot.joint_v_index(name)] = value
+    return q
+
+
+class _context:
+    """Prefix the message of a ConstrainedControlError raised inside the block."""
+
+    def __init__(self, where: str) -> None:
+        self.where = where
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, et: type | None, exc: BaseException | None, tb: Any) -> bool:
+        if isinstance(exc, ConstrainedControlError) and not isinstance(exc, SpecError):
+            msg = str(exc)
+            if not msg.startswith(self.where.split(":")[0]):
+                exc.args = (f"{self.where}: {msg}",)
+        elif isinstance(exc, SpecError) and exc.path == "spec":
+            file = self.where.split(": ")[0]
+            exc.path = file
+            exc.args = (f"{file}: {exc.location}: {exc.problem}",)
+        return False
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load a scenario spec (TOML) and build everything it describes.
+
+    Args:
+        path: The spec file.
+
+    Returns:
+        The :class:`Scenario`, its start configuration already on the manifold.
+
+    Raises:
+        ConstrainedControlError: Any problem with the spec, the URDF or the constraint; the
+            message names the file, the table and the key.
+    """
+    spec, base = read_spec(path)
+    return Scenario.from_spec(spec, base, Path(path))
