@@ -81,7 +81,9 @@ def _orthonormal_complement(a: np.ndarray) -> np.ndarray:
     return np.vstack([e1, e2])
 
 
-def _radial(d: np.ndarray, P: np.ndarray, pdot: np.ndarray, what: str) -> tuple[float, np.ndarray, np.ndarray]:
+def _radial(
+    d: np.ndarray, P: np.ndarray, pdot: np.ndarray, what: str
+) -> tuple[float, np.ndarray, np.ndarray]:
     """Distance ‖P d‖, its unit gradient u and (∇² ‖P d‖) ṗ for a projector P."""
     w = P @ d
     rho = float(np.linalg.norm(w))

@@ -53,10 +53,14 @@ class UnknownExampleRobot(ConstrainedControlError):
     """
 
     def __init__(self, name: str, available: Sequence[str]) -> None:
+        import difflib
+
         self.name = name
         self.available = list(available)
+        close = difflib.get_close_matches(name, self.available, n=3)
+        hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
         super().__init__(
-            f"unknown example robot {name!r}; choose one of: {', '.join(self.available)}"
+            f"unknown example robot {name!r}{hint}; choose one of: {', '.join(self.available)}"
         )
 
 
@@ -133,7 +137,9 @@ class RankDeficientConstraint(ConstrainedControlError):
         singular_values: Singular values of J.
     """
 
-    def __init__(self, rank: int, rows: int, singular_values: Sequence[float], problem: str) -> None:
+    def __init__(
+        self, rank: int, rows: int, singular_values: Sequence[float], problem: str
+    ) -> None:
         self.rank = rank
         self.rows = rows
         self.singular_values = list(singular_values)

@@ -75,7 +75,8 @@ class Inspection:
             "  eig(M2*)   " + np.array2string(np.array(self.M2_eigenvalues), precision=4),
             f"  skew       |N + N^T| / scale = {f(self.skew_residual, precision=2)}"
             "  (N = dM2*/dt - 2 C2*, Property 3)",
-            "  lambda     " + np.array2string(np.array(self.holding_force), precision=4)
+            "  lambda     "
+            + np.array2string(np.array(self.holding_force), precision=4)
             + " N at rest with tau = 0",
             f"  vs KKT     qdd rel. err {f(self.kkt_qdd_error, precision=2)}, "
             f"lambda rel. err {f(self.kkt_lambda_error, precision=2)}",

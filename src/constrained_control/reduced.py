@@ -50,7 +50,7 @@ from .robot import Robot
 #: A fixed partition whose conditioning exceeds this is refused as singular.
 SINGULAR_CONDITION = 1e8
 #: An automatic partition is re-chosen when its conditioning exceeds this.
-REPARTITION_CONDITION = 50.0
+REPARTITION_CONDITION = 10.0
 
 
 def invert_small(A: np.ndarray) -> np.ndarray:
@@ -427,9 +427,8 @@ class ReducedDynamics:
         res = float(np.max(np.abs(phi)))
         mu = 1e-6
         it = 0
-        for it in range(1, 200):
-            if res <= self.newton_tol:
-                break
+        while res > self.newton_tol and it < 200:
+            it += 1
             step = J.T @ np.linalg.solve(J @ J.T + mu * np.eye(self.m), phi)
             trial = q - step
             phi_t, J_t = self.constraint.compute_jacobian(trial)
@@ -487,7 +486,7 @@ class ReducedDynamics:
         """
         q, v = check_state(self.robot, q, v)
         _, J = self.constraint.compute_jacobian(q)
-        J1, J1inv, _ = self._inverse_J1(J, q)
+        _, J1inv, _ = self._inverse_J1(J, q)
         part = self.partition
         assert part is not None
         out = v.copy()

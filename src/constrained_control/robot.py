@@ -206,7 +206,9 @@ class Robot:
             if self.urdf_path is not None:
                 geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, package_dirs=dirs)
             else:
-                geom = pin.buildGeomFromUrdfString(full, self.urdf_text or "", kind, package_dirs=dirs)
+                geom = pin.buildGeomFromUrdfString(
+                    full, self.urdf_text or "", kind, package_dirs=dirs
+                )
         except (RuntimeError, ValueError, OSError) as exc:
             raise RobotLoadError(
                 str(self.urdf_path),

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -26,8 +26,8 @@ from .constraint import (
     Sphere,
     Surface,
 )
-from .errors import ConstrainedControlError, JointNotFound, SpecError
-from .reduced import ReducedDynamics
+from .errors import ConstrainedControlError, JointNotFound, SpecError, TooManyConstraints
+from .reduced import ReducedDynamics, check_rank
 from .robot import Robot, load_robot
 from .spec import (
     CircleSpec,
@@ -80,9 +80,7 @@ class Scenario:
     path: Path | None = None
 
     @classmethod
-    def from_spec(
-        cls, spec: ScenarioSpec, base_dir: Path, path: Path | None = None
-    ) -> Scenario:
+    def from_spec(cls, spec: ScenarioSpec, base_dir: Path, path: Path | None = None) -> Scenario:
         """Build from a validated spec; relative paths are taken relative to ``base_dir``.
 
         Raises:
@@ -90,7 +88,7 @@ class Scenario:
                 and the table it comes from.
         """
         where = str(path) if path is not None else "<dict>"
-        with _context(f"{where}: [robot]"):
+        with _Context(f"{where}: [robot]"):
             robot = load_robot(
                 spec.robot.urdf,
                 example=spec.robot.example,
@@ -101,17 +99,24 @@ class Scenario:
             )
         items = []
         for i, c in enumerate(spec.constraint):
-            with _context(f"{where}: [[constraint]] #{i + 1}"):
+            with _Context(f"{where}: [[constraint]] #{i + 1}"):
                 robot.frame_id(c.frame)
                 items.append(FrameConstraint(c.frame, build_surface(c)))
         constraint = ConstraintSet(robot, items)
-        with _context(f"{where}: [partition] force_coordinates"):
+        with _Context(f"{where}: [[constraint]]"):
+            if constraint.m == robot.nv:
+                # As many rows as joints: redundant rows are the likelier mistake.
+                _, J = constraint.compute_jacobian(_initial_configuration(robot, spec))
+                check_rank(J)
+            if constraint.m >= robot.nv:
+                raise TooManyConstraints(constraint.m, robot.nv)
+        with _Context(f"{where}: [partition] force_coordinates"):
             dynamics = ReducedDynamics(
                 robot, constraint, force_coordinates=spec.partition.force_coordinates
             )
-        with _context(f"{where}: [initial]"):
+        with _Context(f"{where}: [initial]"):
             q = _initial_configuration(robot, spec)
-        with _context(f"{where}: [initial] (projecting onto the constraint)"):
+        with _Context(f"{where}: [initial] (projecting onto the constraint)"):
             q0 = dynamics.project(q)
             dynamics.compute(q0)  # refuses a singular fixed partition at the start
         return cls(robot, constraint, dynamics, q0, spec, path)
@@ -141,7 +146,7 @@ def _initial_configuration(robot: Robot, spec: ScenarioSpec) -> np.ndarray:
     return q
 
 
-class _context:
+class _Context:
     """Prefix the message of a ConstrainedControlError raised inside the block."""
 
     def __init__(self, where: str) -> None:
@@ -150,7 +155,7 @@ class _context:
     def __enter__(self) -> None:
         return None
 
-    def __exit__(self, et: type | None, exc: BaseException | None, tb: Any) -> bool:
+    def __exit__(self, et: type | None, exc: BaseException | None, tb: Any) -> Literal[False]:
         if isinstance(exc, ConstrainedControlError) and not isinstance(exc, SpecError):
             msg = str(exc)
             if not msg.startswith(self.where.split(":")[0]):

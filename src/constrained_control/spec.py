@@ -207,7 +207,10 @@ def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[st
         valid: list[str] = []
         if len(loc) == 1:
             valid = list(ScenarioSpec.model_fields)
-            return "", f"unknown table or key {name!r}{_suggest(name, valid)}; valid: {', '.join(valid)}"
+            return (
+                "",
+                f"unknown table or key {name!r}{_suggest(name, valid)}; valid: {', '.join(valid)}",
+            )
         problem = f"unknown key {name!r}"
         model = _model_at(loc[:-1], data)
         if model is not None:
@@ -219,8 +222,7 @@ def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[st
     if kind == "union_tag_invalid":
         ctx = err.get("ctx", {})
         return table, (
-            f"unknown surface {ctx.get('tag')!r}; valid surfaces: "
-            f"{ctx.get('expected_tags', '')}"
+            f"unknown surface {ctx.get('tag')!r}; valid surfaces: {ctx.get('expected_tags', '')}"
         )
     if kind == "union_tag_not_found":
         return table, "missing key 'surface' (plane, sphere, cylinder, circle, line or point)"
@@ -240,7 +242,7 @@ def _model_at(loc: tuple[Any, ...], data: Mapping[str, Any]) -> type[BaseModel] 
     if head == "constraint" and len(loc) >= 2 and isinstance(loc[1], int):
         items = data.get("constraint", [])
         surface = items[loc[1]].get("surface") if loc[1] < len(items) else None
-        by_tag = {
+        by_tag: dict[str, type[BaseModel]] = {
             "plane": PlaneSpec,
             "sphere": SphereSpec,
             "cylinder": CylinderSpec,
@@ -251,7 +253,9 @@ def _model_at(loc: tuple[Any, ...], data: Mapping[str, Any]) -> type[BaseModel] 
         return by_tag.get(str(surface))
     field = ScenarioSpec.model_fields.get(str(head))
     ann = field.annotation if field else None
-    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    return None
 
 
 def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec:
@@ -265,7 +269,8 @@ def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec
     try:
         return ScenarioSpec.model_validate(dict(data))
     except ValidationError as exc:
-        errs = exc.errors()
+        # an unknown key explains a "missing" one (a typo): report it first
+        errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
         table, problem = _describe_error(errs[0], data)
         more = f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""
         raise SpecError(path, table, problem + more) from exc
@@ -285,6 +290,8 @@ def read_spec(path: str | Path) -> tuple[ScenarioSpec, Path]:
     try:
         raw = p.read_bytes()
         data = tomllib.loads(raw.decode("utf-8"))
+    except OSError as exc:
+        raise SpecError(str(p), "", f"cannot read it ({exc})") from exc
     except UnicodeDecodeError as exc:
         raise SpecError(str(p), "", f"not UTF-8 text ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:

@@ -1,0 +1,92 @@
+"""Shared fixtures: the robots of the test-suite and constraint surfaces built through them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from constrained_control import (
+    Circle,
+    ConstraintSet,
+    Cylinder,
+    FrameConstraint,
+    Line,
+    Plane,
+    Point,
+    ReducedDynamics,
+    Sphere,
+    load_robot,
+)
+from constrained_control.robot import Robot
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOTS = ROOT / "robots"
+SURFACE_KINDS = ["plane", "sphere", "cylinder", "circle", "line", "point"]
+
+#: (example name, locked joints, constrained frame, a configuration away from singularities)
+ARMS = {
+    "ur5": ("ur5", (), "tool0", np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.3])),
+    "panda": (
+        "panda",
+        ("panda_finger_joint1", "panda_finger_joint2"),
+        "panda_hand_tcp",
+        np.array([0.1, -0.3, 0.2, -2.2, 0.1, 2.0, 0.785]),
+    ),
+}
+
+
+@pytest.fixture(scope="session")
+def two_link() -> Robot:
+    return load_robot(ROBOTS / "two_link" / "two_link.urdf", gravity=[0.0, 0.0, -9.8])
+
+
+@pytest.fixture(scope="session", params=sorted(ARMS))
+def arm(request: pytest.FixtureRequest) -> tuple[Robot, str, np.ndarray]:
+    example, locked, frame, qa = ARMS[request.param]
+    return load_robot(example=example, locked_joints=locked), frame, qa
+
+
+def frame_position(robot: Robot, frame: str, q: np.ndarray) -> np.ndarray:
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return data.oMf[robot.model.getFrameId(frame)].translation.copy()
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    return x / np.linalg.norm(x)
+
+
+def _perpendicular(a: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    u = rng.normal(size=3)
+    return _unit(u - (u @ a) * a)
+
+
+def make_surface(kind: str, p0: np.ndarray, rng: np.random.Generator):
+    """A surface of ``kind`` passing through ``p0`` (so the start is on the manifold)."""
+    r = 0.3
+    if kind == "plane":
+        return Plane(p0, _unit(rng.normal(size=3)))
+    if kind == "sphere":
+        return Sphere(p0 - r * _unit(rng.normal(size=3)), r)
+    if kind == "cylinder":
+        a = _unit(rng.normal(size=3))
+        return Cylinder(p0 - r * _perpendicular(a, rng) + 0.1 * a, a, r)
+    if kind == "circle":
+        n = _unit(rng.normal(size=3))
+        return Circle(p0 - r * _perpendicular(n, rng), n, r)
+    if kind == "line":
+        d = _unit(rng.normal(size=3))
+        return Line(p0 + 0.2 * d, d)
+    if kind == "point":
+        return Point(p0)
+    raise ValueError(kind)
+
+
+def make_dynamics(robot: Robot, frame: str, kind: str, qa: np.ndarray, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    surface = make_surface(kind, frame_position(robot, frame, qa), rng)
+    cs = ConstraintSet(robot, [FrameConstraint(frame, surface)])
+    return cs, ReducedDynamics(robot, cs)

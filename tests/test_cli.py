@@ -1,0 +1,188 @@
+"""The ``constrained-control`` command line, run as a subprocess: ``inspect`` reports, and bad
+input gives exit code 2 and exactly one ``error: ...`` line on stderr, never a traceback."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER = REPO / "robots" / "two_link" / "paper.toml"
+TWO_LINK_URDF = REPO / "robots" / "two_link" / "two_link.urdf"
+
+ROBOT = '[robot]\nurdf = "two_link.urdf"\n'
+INIT = "[initial]\njoints = { shoulder = -1.5707963267948966, elbow = 1.5707963267948966 }\n"
+
+
+def cylinder(radius: str = "1.4142135623730951", frame: str = "tip") -> str:
+    return (
+        "[[constraint]]\n"
+        f'frame = "{frame}"\n'
+        'surface = "cylinder"\n'
+        "center = [0.0, 0.0, 0.0]\n"
+        "axis = [0.0, 1.0, 0.0]\n"
+        f"radius = {radius}\n"
+    )
+
+
+CYL = cylinder()
+
+
+def billion_laughs(levels: int = 10) -> str:
+    decls = ['  <!ENTITY lol0 "lol">']
+    for i in range(1, levels):
+        decls.append(f'  <!ENTITY lol{i} "{f"&lol{i - 1};" * 10}">')
+    return (
+        '<?xml version="1.0"?>\n'
+        "<!DOCTYPE robot [\n" + "\n".join(decls) + "\n]>\n"
+        f'<robot name="bomb"><link name="&lol{levels - 1};"/></robot>\n'
+    )
+
+
+def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "constrained_control.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=timeout,
+        check=False,
+    )
+
+
+def test_inspect_paper_text() -> None:
+    res = run_cli("inspect", str(PAPER))
+    assert res.returncode == 0, res.stderr
+    assert res.stderr == ""
+    out = res.stdout
+    assert "force q1 = ['elbow']" in out
+    assert "position q2 = ['shoulder']" in out
+    phi = re.search(r"\|Phi\|\s+(\S+) m", out)
+    eig = re.search(r"eig\(M2\*\)\s+\[([^\]]*)\]", out)
+    skew = re.search(r"skew\s+\|N \+ N\^T\| / scale = (\S+)", out)
+    kkt = re.search(r"vs KKT\s+qdd rel\. err (\S+), lambda rel\. err (\S+)", out)
+    assert phi and eig and skew and kkt, out
+    assert float(phi.group(1)) < 1e-12
+    eigenvalues = [float(x) for x in eig.group(1).split()]
+    assert len(eigenvalues) == 1 and eigenvalues[0] > 0
+    assert float(skew.group(1)) < 1e-6
+    assert float(kkt.group(1)) < 1e-9
+    assert float(kkt.group(2)) < 1e-9
+
+
+def test_inspect_paper_json() -> None:
+    res = run_cli("inspect", "--json", str(PAPER))
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    assert report["robot"] == "two_link"
+    assert report["nv"] == 2 and report["m"] == 1
+    assert report["force_coordinates"] == ["elbow"]
+    assert report["position_coordinates"] == ["shoulder"]
+    assert report["partition_fixed"] is True
+    assert report["kkt_qdd_error"] < 1e-9
+    assert report["kkt_lambda_error"] < 1e-9
+    assert report["phi_max"] < 1e-12
+    assert len(report["M2_eigenvalues"]) == 1 and report["M2_eigenvalues"][0] > 0
+    assert report["skew_residual"] < 1e-6
+    assert report["cond_J1"] == pytest.approx(1.0)
+
+
+def test_inspect_json_is_deterministic() -> None:
+    first = json.loads(run_cli("inspect", "--json", str(PAPER)).stdout)
+    second = json.loads(run_cli("inspect", "--json", str(PAPER)).stdout)
+    assert first == second
+
+
+# Each case: (file name -> text to write in tmp_path, spec file to inspect, culprits in the line).
+BAD_INPUTS = [
+    pytest.param({}, "missing.toml", ["missing.toml", "not found"], id="missing_file"),
+    pytest.param(
+        {"bad.toml": "[robot\n" + CYL},
+        "bad.toml",
+        ["bad.toml", "malformed TOML"],
+        id="malformed_toml",
+    ),
+    pytest.param(
+        {"spec.toml": ROBOT + cylinder(frame="tipp") + INIT},
+        "spec.toml",
+        ["spec.toml", "'tipp'", "valid frames", "tip"],
+        id="unknown_frame",
+    ),
+    pytest.param(
+        {"spec.toml": ROBOT + 'urdff = "x.urdf"\n' + CYL + INIT},
+        "spec.toml",
+        ["spec.toml", "[robot]", "'urdff'", "'urdf'"],
+        id="unknown_key",
+    ),
+    pytest.param(
+        {"spec.toml": ROBOT + cylinder(radius="5.0") + INIT},
+        "spec.toml",
+        ["spec.toml", "|Phi| = "],
+        id="unreachable_surface",
+    ),
+    pytest.param(
+        {"spec.toml": ROBOT + CYL + '[partition]\nforce_coordinates = ["shoulder"]\n' + INIT},
+        "spec.toml",
+        ["spec.toml", "cond(J1)", "'shoulder'"],
+        id="singular_partition",
+    ),
+    pytest.param(
+        {"bomb.urdf": billion_laughs(), "spec.toml": '[robot]\nurdf = "bomb.urdf"\n' + CYL},
+        "spec.toml",
+        ["bomb.urdf", "DOCTYPE"],
+        id="entity_expansion_urdf",
+    ),
+    pytest.param(
+        {"spec.toml": '[robot]\nexample = "ur55"\n' + CYL},
+        "spec.toml",
+        ["'ur55'", "ur5,"],
+        id="unknown_example",
+    ),
+    pytest.param(
+        {"spec.toml": '[robot]\nurdf = "nowhere.urdf"\n' + CYL},
+        "spec.toml",
+        ["nowhere.urdf", "not found"],
+        id="missing_urdf",
+    ),
+]
+
+
+@pytest.mark.parametrize(("files", "spec", "culprits"), BAD_INPUTS)
+def test_bad_input_one_error_line(
+    tmp_path: Path, files: dict[str, str], spec: str, culprits: list[str]
+) -> None:
+    shutil.copy(TWO_LINK_URDF, tmp_path / "two_link.urdf")
+    for name, text in files.items():
+        (tmp_path / name).write_text(text, encoding="utf-8")
+    start = time.perf_counter()
+    res = run_cli("inspect", str(tmp_path / spec), timeout=30.0)
+    elapsed = time.perf_counter() - start
+    assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
+    assert "Traceback" not in res.stderr
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1, res.stderr
+    assert res.stderr == lines[0] + "\n"
+    line = lines[0]
+    assert line.startswith("error: "), line
+    for culprit in culprits:
+        assert culprit in line, f"{culprit!r} not in {line!r}"
+    assert elapsed < 20.0
+
+
+def test_console_script_version() -> None:
+    script = Path(sys.executable).parent / "constrained-control"
+    if not script.exists():
+        pytest.skip("console script not installed next to this interpreter")
+    res = subprocess.run(
+        [str(script), "--version"], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert res.returncode == 0
+    assert re.fullmatch(r"constrained-control \d+\.\d+\.\d+\S*\n", res.stdout), res.stdout

@@ -1,0 +1,223 @@
+"""Reduced dynamics on the manifold, checked by finite differences and a full-space KKT solve.
+
+For the UR5 and the Panda (fingers locked) and every surface kind, at 20 seeded points of
+the manifold: Φ after ``project``; J and γ against finite differences (with ``pin.integrate``);
+J T2 = 0; ∂Ω/∂q2 and Ṫ2 against finite differences along the manifold; Property 3
+(Ṁ2* − 2C2* skew); ``forward`` against the KKT system and, for ``point``, against
+``pin.constraintDynamics``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from constrained_control.reduced import ReducedDynamics, choose_partition
+from constrained_control.verify import (
+    manifold_neighbours,
+    relative_error,
+    skew_residual,
+    solve_kkt,
+    tangent_velocity,
+)
+
+from conftest import SURFACE_KINDS, make_dynamics
+
+N_POINTS = 20
+
+
+def manifold_points(dyn: ReducedDynamics, qa: np.ndarray, seed: int):
+    """Yield (q, v, xdot2) at N_POINTS seeded points with the partition frozen at each."""
+    rng = np.random.default_rng(seed)
+    model = dyn.robot.model
+    count = 0
+    while count < N_POINTS:
+        q_guess = pin.integrate(model, qa, 0.15 * rng.normal(size=model.nv))
+        dyn.partition = None
+        q = dyn.project(q_guess)
+        _, J = dyn.constraint.compute_jacobian(q)
+        dyn.partition = dataclasses.replace(
+            choose_partition(J, dyn.robot.joint_names_v), fixed=True
+        )
+        xdot2 = rng.normal(size=dyn.n - dyn.m)
+        yield q, tangent_velocity(dyn, q, xdot2), xdot2
+        count += 1
+
+
+def central(f, h):
+    return (f(h) - f(-h)) / (2 * h)
+
+
+@pytest.mark.parametrize("kind", SURFACE_KINDS)
+def test_reduced_terms_on_manifold(arm, kind):
+    robot, frame, qa = arm
+    cs, dyn = make_dynamics(robot, frame, kind, qa, seed=7)
+    model = robot.model
+    checked = 0
+    for q, v, xdot2 in manifold_points(dyn, qa, seed=11):
+        t = dyn.compute(q, v)
+        f, p = list(t.partition.force), list(t.partition.position)
+
+        # On the manifold after project.
+        assert np.max(np.abs(t.constraint.phi)) <= 1e-12
+
+        # J against central differences of Φ along every joint (on the Lie group).
+        h = 1e-6
+        J_fd = np.column_stack(
+            [
+                central(lambda s, e=e: cs.compute_phi(pin.integrate(model, q, s * e)), h)
+                for e in np.eye(model.nv)
+            ]
+        )
+        assert np.max(np.abs(J_fd - t.constraint.J)) <= 1e-8
+
+        # γ = J̇ v against the central difference of J(q(t)) v and of Φ(q(t)) twice.
+        dJv = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1] @ v, h)
+        assert relative_error(t.constraint.gamma, dJv) <= 1e-6
+        h2 = 1e-4
+        phi_dd = (
+            cs.compute_phi(pin.integrate(model, q, h2 * v))
+            - 2 * cs.compute_phi(q)
+            + cs.compute_phi(pin.integrate(model, q, -h2 * v))
+        ) / h2**2
+        assert relative_error(t.constraint.gamma, phi_dd) <= 1e-5
+        # J̇ itself (not only J̇ v) against the difference of J along v.
+        dJ = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1], h)
+        assert relative_error(t.constraint.Jdot, dJ) <= 1e-6
+
+        # T2 spans the tangent space: J T2 = 0, and its q2 rows are the identity.
+        assert np.max(np.abs(t.constraint.J @ t.T2)) <= 1e-12 * (1 + np.abs(t.T2).max())
+        np.testing.assert_array_equal(t.T2[p], np.eye(len(p)))
+
+        # ∂Ω/∂q2 against differences of Newton solves Ω(q2 ± h e_j).
+        h = 1e-5
+        for j in range(len(p)):
+            e = np.zeros(len(p))
+            e[j] = 1.0
+            qp, qm = manifold_neighbours(dyn, q, e, h)
+            np.testing.assert_allclose(
+                (qp[f] - qm[f]) / (2 * h), t.dOmega[:, j], atol=1e-6, rtol=1e-6
+            )
+
+        # Ṫ2 against the difference of T2 along the manifold curve x2 + s ẋ2.
+        qp, qm = manifold_neighbours(dyn, q, xdot2, h)
+        dT2_fd = (dyn.compute(qp).T2 - dyn.compute(qm).T2) / (2 * h)
+        assert relative_error(t.dT2, dT2_fd) <= 1e-6
+        # ... and q̈ = T2 ẍ2 + Ṫ2 ẋ2 is what keeps Φ̈ = J q̈ + γ = 0.
+        rng = np.random.default_rng(checked)
+        qdd = t.T2 @ rng.normal(size=len(p)) + t.dT2 @ xdot2
+        assert np.max(np.abs(t.constraint.J @ qdd + t.constraint.gamma)) <= 1e-10 * (
+            1 + np.abs(qdd).max()
+        )
+
+        # Property 3: Ṁ2* − 2C2* skew-symmetric (Ṁ2* by differences along the manifold).
+        assert skew_residual(dyn, q, xdot2) <= 1e-6
+
+        # forward() against the independent full-space KKT solve.
+        tau = rng.normal(size=model.nv) * 5 + t.G
+        fwd = dyn.forward(q, v, tau)
+        kkt = solve_kkt(model, q, v, tau, t.constraint.J, t.constraint.gamma)
+        assert relative_error(fwd.qdd, kkt.qdd) <= 1e-9
+        assert relative_error(fwd.lam, kkt.lam) <= 1e-9
+        # And against Pinocchio's own constrained forward dynamics with our J and γ.
+        data = model.createData()
+        a = pin.forwardDynamics(model, data, q, v, tau, t.constraint.J, t.constraint.gamma)
+        assert relative_error(fwd.qdd, a) <= 1e-9
+
+        if kind == "point":
+            qdd_pin, lam_pin = point_contact_dynamics(dyn, q, v, tau)
+            assert relative_error(fwd.qdd, qdd_pin) <= 1e-9
+            assert relative_error(fwd.lam, lam_pin) <= 1e-9
+        checked += 1
+    assert checked == N_POINTS
+
+
+def point_contact_dynamics(dyn: ReducedDynamics, q, v, tau):
+    """pin.constraintDynamics with a CONTACT_3D constraint between the frame and the world."""
+    model = dyn.robot.model
+    (c,) = dyn.constraint.constraints
+    fr = model.frames[model.getFrameId(c.frame)]
+    cm = pin.RigidConstraintModel(
+        pin.ContactType.CONTACT_3D,
+        model,
+        fr.parentJoint,
+        fr.placement,
+        0,
+        pin.SE3(np.eye(3), c.surface.point),
+        pin.LOCAL_WORLD_ALIGNED,
+    )
+    cms = pin.StdVec_RigidConstraintModel()
+    cms.append(cm)
+    cds = pin.StdVec_RigidConstraintData()
+    cds.append(cm.createData())
+    data = model.createData()
+    pin.initConstraintDynamics(model, data, cms, cds)
+    settings = pin.ProximalSettings(1e-14, 1e-12, 20)
+    qdd = pin.constraintDynamics(model, data, q, v, tau, cms, cds, settings)
+    return qdd.copy(), data.lambda_c.copy()
+
+
+def test_lambda_is_the_normal_force_in_newtons(two_link):
+    """With a unit-gradient row, Jᵀλ is the joint torque of a force λ n at the frame."""
+    from constrained_control import ConstraintSet, FrameConstraint, Plane
+
+    robot = two_link
+    q = np.array([-1.0, 1.2])
+    p0 = robot.model.createData()
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    tip = robot.model.getFrameId("tip")
+    p0 = data.oMf[tip].translation.copy()
+    n = np.array([1.0, 0.0, 1.0]) / np.sqrt(2)
+    cs = ConstraintSet(robot, [FrameConstraint("tip", Plane(p0, n))])
+    dyn = ReducedDynamics(robot, cs)
+    t = dyn.compute(q)
+    lam = dyn.forward_from_terms(t, np.zeros(2)).lam
+    pin.computeJointJacobians(robot.model, data, q)
+    Jp = pin.getFrameJacobian(robot.model, data, tip, pin.LOCAL_WORLD_ALIGNED)[:3]
+    force = lam[0] * n  # [N] on the robot at the tip, along the plane's normal
+    np.testing.assert_allclose(Jp.T @ force, t.constraint.J.T @ lam, atol=1e-12)
+    # the robot at rest, limp: the plane holds it, so M q̈ + G = Jᵀλ with Φ̈ = 0
+    qdd = dyn.forward_from_terms(t, np.zeros(2)).qdd
+    np.testing.assert_allclose(t.M @ qdd + t.G, Jp.T @ force, atol=1e-10)
+
+
+def test_project_moves_all_joints_when_q2_admits_no_solution(two_link):
+    """Far from the circle, Ω(q2) alone has no solution: project falls back to least squares."""
+    from constrained_control import ConstraintSet, Cylinder, FrameConstraint
+
+    cs = ConstraintSet(two_link, [FrameConstraint("tip", Cylinder([0.3, 0, 0.0], [0, 1, 0], 1.9))])
+    dyn = ReducedDynamics(two_link, cs)
+    q = dyn.project(np.array([-1.5, 0.0]))
+    assert np.max(np.abs(cs.compute_phi(q))) <= 1e-12
+
+
+def test_automatic_repartition_along_a_motion(two_link):
+    """On a plane the best force coordinate changes along a motion: re-chosen and reported."""
+    from constrained_control import ConstraintSet, FrameConstraint, Plane
+    from constrained_control.reduced import RepartitionWarning
+
+    # tip on the vertical plane x = 1.2: moving the shoulder from -1.2 to +1.2
+    cs = ConstraintSet(two_link, [FrameConstraint("tip", Plane([1.2, 0, 0], [1, 0, 0]))])
+    dyn = ReducedDynamics(two_link, cs)
+    q = dyn.project(np.array([-1.2, 1.5]))
+    first = dyn.ensure_partition(q).force_names
+    with pytest.warns(RepartitionWarning):
+        for _ in range(300):
+            t = dyn.compute(q)
+            # walk up the plane (tip height increasing) along the current tangent
+            tangent = t.T2[:, 0] / np.linalg.norm(t.T2[:, 0])
+            height_rate = np.cos(q[0]) * tangent[0] + np.cos(q.sum()) * tangent.sum()
+            tangent = tangent if height_rate > 0 else -tangent
+            q = dyn.project(q + 0.005 * tangent)
+    assert dyn.repartitions, "expected at least one automatic re-partition"
+    ev = dyn.repartitions[0]
+    assert list(ev.old) == first and ev.new != ev.old
+    assert ev.cond_after < ev.cond_before
+    # a fixed partition is never changed
+    fixed = ReducedDynamics(two_link, cs, force_coordinates=first)
+    fixed.compute(dyn.project(np.array([-1.2, 1.5])))
+    assert fixed.repartitions == []
