@@ -21,8 +21,9 @@ with :math:`J_p` the LOCAL_WORLD_ALIGNED linear frame Jacobian, :math:`\dot p = 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar, NamedTuple
 
 import numpy as np
@@ -32,6 +33,11 @@ from .errors import InvalidConstraint, StateError
 from .robot import Robot
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_IDENTITY3 = np.eye(3)
+_IDENTITY3.setflags(write=False)
+_ZERO_ROWS = {k: np.zeros((k, 3)) for k in (1, 2, 3)}
+for _z in _ZERO_ROWS.values():
+    _z.setflags(write=False)
 
 
 class SurfaceTerms(NamedTuple):
@@ -86,7 +92,7 @@ def _radial(
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """Distance ‖P d‖, its unit gradient u and (∇² ‖P d‖) ṗ for a projector P."""
     w = P @ d
-    rho = float(np.linalg.norm(w))
+    rho = math.sqrt(float(w @ w))
     if rho < 1e-9:
         raise InvalidConstraint(
             f"the frame is on the {what}, where the distance has no gradient; "
@@ -94,7 +100,7 @@ def _radial(
         )
     u = w / rho
     Pp = P @ pdot
-    return rho, u, (Pp - u * (u @ pdot)) / rho
+    return rho, u, (Pp - u * float(u @ pdot)) / rho
 
 
 @dataclass(frozen=True)
@@ -103,17 +109,20 @@ class Plane:
 
     point: np.ndarray
     normal: np.ndarray
+    _N: np.ndarray = field(repr=False, compare=False)
     kind: ClassVar[str] = "plane"
     rows: ClassVar[int] = 1
+    linear: ClassVar[bool] = True
 
     def __init__(self, point: Sequence[float], normal: Sequence[float]) -> None:
         object.__setattr__(self, "point", _vector3(point, "plane point"))
         object.__setattr__(self, "normal", _unit(normal, "plane normal"))
+        object.__setattr__(self, "_N", self.normal[None, :].copy())
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
         h = np.array([self.normal @ (p - self.point)])
-        return SurfaceTerms(h, self.normal[None, :], np.zeros((1, 3)))
+        return SurfaceTerms(h, self._N, _ZERO_ROWS[1])
 
 
 @dataclass(frozen=True)
@@ -124,6 +133,7 @@ class Sphere:
     radius: float
     kind: ClassVar[str] = "sphere"
     rows: ClassVar[int] = 1
+    linear: ClassVar[bool] = False
 
     def __init__(self, center: Sequence[float], radius: float) -> None:
         object.__setattr__(self, "center", _vector3(center, "sphere center"))
@@ -131,7 +141,15 @@ class Sphere:
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        rho, u, hp = _radial(p - self.center, np.eye(3), pdot, "sphere's centre")
+        d = p - self.center
+        rho = math.sqrt(float(d @ d))
+        if rho < 1e-9:
+            raise InvalidConstraint(
+                "the frame is on the sphere's centre, where the distance has no gradient; "
+                "start the robot away from it"
+            )
+        u = d / rho
+        hp = (pdot - u * float(u @ pdot)) / rho
         return SurfaceTerms(np.array([rho - self.radius]), u[None, :], hp[None, :])
 
 
@@ -145,18 +163,20 @@ class Cylinder:
     center: np.ndarray
     axis: np.ndarray
     radius: float
+    _P: np.ndarray = field(repr=False, compare=False)
     kind: ClassVar[str] = "cylinder"
     rows: ClassVar[int] = 1
+    linear: ClassVar[bool] = False
 
     def __init__(self, center: Sequence[float], axis: Sequence[float], radius: float) -> None:
         object.__setattr__(self, "center", _vector3(center, "cylinder center"))
         object.__setattr__(self, "axis", _unit(axis, "cylinder axis"))
         object.__setattr__(self, "radius", _positive(radius, "cylinder radius"))
+        object.__setattr__(self, "_P", np.eye(3) - np.outer(self.axis, self.axis))
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        P = np.eye(3) - np.outer(self.axis, self.axis)
-        rho, u, hp = _radial(p - self.center, P, pdot, "cylinder's axis")
+        rho, u, hp = _radial(p - self.center, self._P, pdot, "cylinder's axis")
         return SurfaceTerms(np.array([rho - self.radius]), u[None, :], hp[None, :])
 
 
@@ -171,19 +191,21 @@ class Circle:
     center: np.ndarray
     normal: np.ndarray
     radius: float
+    _P: np.ndarray = field(repr=False, compare=False)
     kind: ClassVar[str] = "circle"
     rows: ClassVar[int] = 2
+    linear: ClassVar[bool] = False
 
     def __init__(self, center: Sequence[float], normal: Sequence[float], radius: float) -> None:
         object.__setattr__(self, "center", _vector3(center, "circle center"))
         object.__setattr__(self, "normal", _unit(normal, "circle normal"))
         object.__setattr__(self, "radius", _positive(radius, "circle radius"))
+        object.__setattr__(self, "_P", np.eye(3) - np.outer(self.normal, self.normal))
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
         d = p - self.center
-        P = np.eye(3) - np.outer(self.normal, self.normal)
-        rho, u, hp = _radial(d, P, pdot, "circle's axis")
+        rho, u, hp = _radial(d, self._P, pdot, "circle's axis")
         h = np.array([self.normal @ d, rho - self.radius])
         return SurfaceTerms(h, np.vstack([self.normal, u]), np.vstack([np.zeros(3), hp]))
 
@@ -198,12 +220,15 @@ class Line:
 
     point: np.ndarray
     direction: np.ndarray
+    _E: np.ndarray = field(repr=False, compare=False)
     kind: ClassVar[str] = "line"
     rows: ClassVar[int] = 2
+    linear: ClassVar[bool] = True
 
     def __init__(self, point: Sequence[float], direction: Sequence[float]) -> None:
         object.__setattr__(self, "point", _vector3(point, "line point"))
         object.__setattr__(self, "direction", _unit(direction, "line direction"))
+        object.__setattr__(self, "_E", _orthonormal_complement(self.direction))
 
     @property
     def normals(self) -> np.ndarray:
@@ -212,8 +237,8 @@ class Line:
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        E = self.normals
-        return SurfaceTerms(E @ (p - self.point), E, np.zeros((2, 3)))
+        E = self._E
+        return SurfaceTerms(E @ (p - self.point), E, _ZERO_ROWS[2])
 
 
 @dataclass(frozen=True)
@@ -223,13 +248,14 @@ class Point:
     point: np.ndarray
     kind: ClassVar[str] = "point"
     rows: ClassVar[int] = 3
+    linear: ClassVar[bool] = True
 
     def __init__(self, point: Sequence[float]) -> None:
         object.__setattr__(self, "point", _vector3(point, "point"))
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        return SurfaceTerms(p - self.point, np.eye(3), np.zeros((3, 3)))
+        return SurfaceTerms(p - self.point, _IDENTITY3, _ZERO_ROWS[3])
 
 
 Surface = Plane | Sphere | Cylinder | Circle | Line | Point
@@ -343,6 +369,17 @@ class ConstraintSet:
             The :class:`ConstraintTerms` at the state.
         """
         model = self.robot.model
+        if len(self.constraints) == 1:
+            c, fid = self.constraints[0], self.frame_ids[0]
+            p = pin.updateFramePlacement(model, data, fid).translation
+            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+            dJp = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
+            terms = c.surface.evaluate(p, Jp @ v)
+            J = terms.N @ Jp
+            Jdot = terms.N @ dJp
+            if not c.surface.linear:
+                Jdot += terms.Hpdot @ Jp
+            return ConstraintTerms(terms.h, J, Jdot, Jdot @ v, p[None, :], terms.N)
         nv = model.nv
         phi = np.empty(self.m)
         J = np.empty((self.m, nv))
@@ -426,6 +463,7 @@ def check_state(
     v = np.zeros(robot.nv) if v is None else np.asarray(v, dtype=float).reshape(-1)
     if v.shape != (robot.nv,):
         raise StateError(f"v has {v.size} entries, the model has nv = {robot.nv}")
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-        raise StateError("q or v has NaN or infinite entries")
+    # a NaN or inf anywhere makes the sum of squares non-finite (one cheap dot each)
+    if not (math.isfinite(float(q @ q)) and math.isfinite(float(v @ v))):
+        raise StateError("q or v has NaN or infinite entries (or absurdly large ones)")
     return q, v

@@ -27,6 +27,7 @@ its q2 rows the identity.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -99,6 +100,18 @@ class Partition:
     position: tuple[int, ...]
     names: tuple[str, ...]
     fixed: bool = False
+    f_idx: np.ndarray = field(init=False, repr=False, compare=False)
+    p_idx: np.ndarray = field(init=False, repr=False, compare=False)
+    T2_template: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        f = np.array(self.force, dtype=np.intp)
+        p = np.array(self.position, dtype=np.intp)
+        template = np.zeros((len(self.names), len(self.position)))
+        template[p, np.arange(len(p))] = 1.0
+        object.__setattr__(self, "f_idx", f)
+        object.__setattr__(self, "p_idx", p)
+        object.__setattr__(self, "T2_template", template)
 
     @property
     def force_names(self) -> list[str]:
@@ -161,10 +174,10 @@ def partition_condition(J: np.ndarray, J1inv: np.ndarray) -> float:
     whose own cond is always 1, still reads large when q1 has little authority over Φ.
     It bounds ‖∂Ω/∂q2‖ = ‖J1⁻¹ J2‖ ≤ ‖J1⁻¹‖ ‖J‖.
     """
-    return float(np.sqrt(np.sum(J * J) * np.sum(J1inv * J1inv)))
+    return math.sqrt(float(np.vdot(J, J)) * float(np.vdot(J1inv, J1inv)))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ReducedTerms:
     """Every term of the reduced model at one state (q, v) on the manifold.
 
@@ -213,26 +226,26 @@ class ReducedTerms:
     @property
     def x2(self) -> np.ndarray:
         """Position coordinates x2 = q2 (p,)."""
-        return self.q[list(self.partition.position)]
+        return self.q.take(self.partition.p_idx)
 
     @property
     def xdot2(self) -> np.ndarray:
         """Position-coordinate velocities ẋ2 (p,)."""
-        return self.v[list(self.partition.position)]
+        return self.v.take(self.partition.p_idx)
 
     @property
     def dOmega(self) -> np.ndarray:
         """∂Ω/∂q2 = −J1⁻¹ J2 (m, p)."""
-        return self.T2[list(self.partition.force)]
+        return self.T2.take(self.partition.f_idx, axis=0)
 
     def compute_force(self, qdd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         r"""Multipliers λ (m,) [N] from the force equation (9) at this state.
 
         .. math:: \lambda = J_1^{-\top}\,(M\ddot q + C\dot q + G - \tau)_{q_1}
         """
-        f = list(self.partition.force)
-        resid = self.M[f] @ qdd + self.C[f] @ self.v + self.G[f] - tau[f]
-        return np.asarray(self.J1inv.T @ resid)
+        f = self.partition.f_idx
+        resid = self.M.take(f, axis=0) @ qdd + self.C.take(f, axis=0) @ self.v
+        return np.asarray(self.J1inv.T @ (resid + self.G.take(f) - tau.take(f)))
 
 
 class ForwardResult(NamedTuple):
@@ -323,6 +336,7 @@ class ReducedDynamics:
         if self.m >= self.n:
             raise TooManyConstraints(self.m, self.n)
         self.data = self.robot.model.createData()
+        self._last_search = 0.0
         names = tuple(self.robot.joint_names_v)
         if self.force_coordinates is not None:
             fc = list(self.force_coordinates)
@@ -350,41 +364,57 @@ class ReducedDynamics:
 
     def _inverse_J1(self, J: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Return (J1, J1⁻¹, conditioning), re-partitioning or refusing when singular."""
-        part = self.ensure_partition(q)
-        J1 = J[:, list(part.force)]
+        part = self.partition if self.partition is not None else self.ensure_partition(q)
+        J1 = J.take(part.f_idx, axis=1)
         try:
             J1inv = invert_small(J1)
             cond = partition_condition(J, J1inv)
         except np.linalg.LinAlgError:
-            J1inv, cond = np.full_like(J1, np.nan), float("inf")
-        if not np.isfinite(cond) or cond > self.repartition_condition:
-            if not part.fixed:
-                new = choose_partition(J, part.names)
-                if new.force != part.force:
-                    J1n = J[:, list(new.force)]
-                    J1invn = invert_small(J1n)
-                    condn = partition_condition(J, J1invn)
-                    if condn < 0.5 * cond:
-                        event = RepartitionEvent(
-                            q.copy(), tuple(part.force_names), tuple(new.force_names), cond, condn
-                        )
-                        self.repartitions.append(event)
-                        warnings.warn(
-                            f"re-partitioned: force coordinates {event.old} -> {event.new} "
-                            f"(conditioning {cond:.3g} -> {condn:.3g})",
-                            RepartitionWarning,
-                            stacklevel=3,
-                        )
-                        self.partition = new
-                        return J1n, J1invn, condn
-            if not np.isfinite(cond) or cond > SINGULAR_CONDITION:
-                raise SingularPartition(
-                    cond,
-                    part.force_names,
-                    f"force coordinates {part.force_names} give a singular J1 here "
-                    f"(cond(J1) = {cond:.3g}); choose other [partition] force_coordinates "
-                    "or remove them to choose automatically",
-                )
+            J1inv, cond = np.full_like(J1, np.nan), math.inf
+        if cond > self.repartition_condition or not math.isfinite(cond):
+            return self._handle_conditioning(J, q, part, J1, J1inv, cond)
+        return J1, J1inv, cond
+
+    def _handle_conditioning(
+        self,
+        J: np.ndarray,
+        q: np.ndarray,
+        part: Partition,
+        J1: np.ndarray,
+        J1inv: np.ndarray,
+        cond: float,
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        # Look for a better partition only when the conditioning has doubled since the
+        # last look that found none (hysteresis: no QR at every step of a long stretch).
+        if not part.fixed and (not math.isfinite(cond) or cond > 2.0 * self._last_search):
+            new = choose_partition(J, part.names)
+            if new.force != part.force:
+                J1n = J.take(new.f_idx, axis=1)
+                J1invn = invert_small(J1n)
+                condn = partition_condition(J, J1invn)
+                if condn < 0.5 * cond:
+                    event = RepartitionEvent(
+                        q.copy(), tuple(part.force_names), tuple(new.force_names), cond, condn
+                    )
+                    self.repartitions.append(event)
+                    warnings.warn(
+                        f"re-partitioned: force coordinates {event.old} -> {event.new} "
+                        f"(conditioning {cond:.3g} -> {condn:.3g})",
+                        RepartitionWarning,
+                        stacklevel=4,
+                    )
+                    self.partition = new
+                    self._last_search = 0.0
+                    return J1n, J1invn, condn
+            self._last_search = cond
+        if not math.isfinite(cond) or cond > SINGULAR_CONDITION:
+            raise SingularPartition(
+                cond,
+                part.force_names,
+                f"force coordinates {part.force_names} give a singular J1 here "
+                f"(cond(J1) = {cond:.3g}); choose other [partition] force_coordinates "
+                "or remove them to choose automatically",
+            )
         return J1, J1inv, cond
 
     # ------------------------------------------------------------------ manifold
@@ -529,14 +559,19 @@ class ReducedDynamics:
         J1, J1inv, cond = self._inverse_J1(ct.J, q)
         part = self.partition
         assert part is not None
-        f, p = list(part.force), list(part.position)
-        T2 = np.zeros((self.n, self.n - self.m))
-        T2[f] = -J1inv @ ct.J[:, p]
-        T2[p] = np.eye(self.n - self.m)
+        f = part.f_idx
+        T2 = part.T2_template.copy()
         dT2 = np.zeros_like(T2)
-        dT2[f] = -J1inv @ (ct.Jdot @ T2)
+        if self.m == 1:
+            s = -J1inv[0, 0]
+            T2[f[0]] = ct.J[0].take(part.p_idx) * s
+            dT2[f[0]] = (ct.Jdot[0] @ T2) * s
+        else:
+            T2[f] = -J1inv @ ct.J.take(part.p_idx, axis=1)
+            dT2[f] = -J1inv @ (ct.Jdot @ T2)
         MT2 = M @ T2
         CT = M @ dT2 + C @ T2
+        T2t = T2.T
         return ReducedTerms(
             q=q,
             v=v,
@@ -549,12 +584,12 @@ class ReducedDynamics:
             J1inv=J1inv,
             T2=T2,
             dT2=dT2,
-            M2=T2.T @ MT2,
-            C2=T2.T @ CT,
-            G2=T2.T @ G,
-            M1=MT2[f],
-            C1=CT[f],
-            G1=G[f],
+            M2=T2t @ MT2,
+            C2=T2t @ CT,
+            G2=T2t @ G,
+            M1=MT2.take(f, axis=0),
+            C1=CT.take(f, axis=0),
+            G1=G.take(f),
             cond_J1=cond,
         )
 
