@@ -10,9 +10,15 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from typing import Any
+from pathlib import Path
 
 from . import __version__
 from .errors import ConstrainedControlError
+
+
+class RunFailed(ConstrainedControlError):
+    """A simulation stopped early (diverged, left the manifold ...); its results are written."""
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
@@ -29,6 +35,96 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    import warnings
+
+    from .control.controller import ChatteringWarning
+    from .experiment import default_out_dir, load_experiment
+    from .outputs import write_run
+
+    exp = load_experiment(
+        args.spec, controller=args.controller, duration=args.duration, seed=args.seed
+    )
+    out_dir = Path(args.out) if args.out else default_out_dir(args.spec)
+    robot = exp.scenario.robot
+    part = exp.scenario.dynamics.partition
+    assert part is not None
+    print(
+        f"simulating {args.spec}: {robot.name}, controller {exp.description['controller']}, "
+        f"{exp.settings.duration:g} s at {exp.settings.rate:g} Hz -> {out_dir}",
+        file=sys.stderr,
+    )
+    bar = _progress_bar(exp.settings.steps, enabled=not args.quiet)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ChatteringWarning)
+        result = exp.run(progress=bar)
+    bar(None, None)
+    for w in caught:
+        if issubclass(w.category, ChatteringWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+    metrics = write_run(
+        out_dir,
+        result,
+        joint_names=robot.joint_names,
+        position_names=part.position_names,
+        plant_urdf=exp.plant_urdf,
+        description=exp.description,
+        title=exp.scenario.spec.name if exp.scenario.spec and exp.scenario.spec.name else "",
+    )
+    print(_metrics_table(metrics))
+    print(f"wrote {out_dir}/: metrics.json, log.npz, plant.urdf, fig*.png")
+    if not result.ok:
+        raise RunFailed(
+            f"run {result.status}: {result.reason} (everything up to then is in {out_dir}/)"
+        )
+    return 0
+
+
+def _progress_bar(total: int, enabled: bool) -> Any:
+    if not enabled:
+        return lambda k, n: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="tick", file=sys.stderr, leave=False, mininterval=0.5)
+
+    def update(k: int | None, n: int | None) -> None:
+        if k is None:
+            bar.close()
+            return
+        bar.update(k - bar.n)
+
+    return update
+
+
+def _metrics_table(m: dict[str, object]) -> str:
+    keys = [
+        ("status", ""),
+        ("position_error_rms", "rad"),
+        ("position_error_final", "rad"),
+        ("force_error_rms", "N"),
+        ("force_error_final", "N"),
+        ("constraint_violation_max", "m"),
+        ("torque_total_variation_sum", "N m"),
+        ("chattering_time", "s"),
+        ("sim_time_s", "s"),
+        ("wall_time_s", "s"),
+        ("realtime_factor", "x"),
+    ]
+    lines = []
+    for key, unit in keys:
+        val = m.get(key)
+        text = f"{val:.4g}" if isinstance(val, float) else str(val)
+        lines.append(f"  {key:28s} {text:>12s} {unit}")
+    peaks = m.get("torque_peak")
+    if isinstance(peaks, dict):
+        lines.append(
+            "  torque_peak                  "
+            + ", ".join(f"{k} {v:.3g}" for k, v in peaks.items())
+            + " N m"
+        )
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
     parser = argparse.ArgumentParser(
@@ -41,6 +137,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", help="scenario spec (.toml)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_cmd_inspect)
+    p = sub.add_parser(
+        "simulate", help="run the controller against the truth plant and write the results"
+    )
+    p.add_argument("spec", help="scenario spec (.toml)")
+    p.add_argument("--out", help="output folder (default runs/<spec name>)")
+    p.add_argument(
+        "--controller",
+        choices=["mnif", "optimal", "computed_torque"],
+        help="override [controller] kind",
+    )
+    p.add_argument("--duration", type=float, help="override [simulation] duration [s]")
+    p.add_argument("--seed", type=int, help="override the plant and noise seeds")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_simulate)
     return parser
 
 

@@ -402,6 +402,28 @@ class ConstraintSet:
             row += c.rows
         return ConstraintTerms(phi, J, Jdot, Jdot @ v, positions, normals)
 
+    def compute_drift(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """γ(q, v) = J̇ v (m,) [m/s²] at any velocity, from forward kinematics with q̈ = 0.
+
+        Overwrites the kinematics in ``data`` (use it after the terms at the real state are
+        taken). Used by the force loop for γ at the desired velocity.
+        """
+        model = self.robot.model
+        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+        out = np.empty(self.m)
+        row = 0
+        for c, fid in zip(self.constraints, self.frame_ids, strict=True):
+            p = pin.updateFramePlacement(model, data, fid).translation
+            a0 = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+            pdot = pin.getFrameVelocity(model, data, fid, _LWA).linear
+            terms = c.surface.evaluate(p, pdot)
+            g = terms.N @ a0
+            if not c.surface.linear:
+                g = g + terms.Hpdot @ pdot
+            out[row : row + c.rows] = g
+            row += c.rows
+        return out
+
     def compute_all(self, q: np.ndarray, v: np.ndarray | None = None) -> ConstraintTerms:
         """Compute :class:`ConstraintTerms` at (q, v) with this object's own Data."""
         q, v = check_state(self.robot, q, v)

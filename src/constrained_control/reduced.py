@@ -433,7 +433,7 @@ class ReducedDynamics:
         while res > self.newton_tol and it < self.newton_max_iter:
             it += 1
             try:
-                step = np.linalg.solve(J[:, f], phi)
+                step = invert_small(J.take(f, axis=1)) @ phi
             except np.linalg.LinAlgError:
                 break
             alpha = 1.0

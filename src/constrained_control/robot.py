@@ -290,13 +290,37 @@ def load_robot(
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise RobotLoadError(str(path), f"cannot read it as UTF-8 text ({exc})") from exc
-    check_urdf_text(str(path), text)
+    return robot_from_urdf_text(
+        text,
+        path=path,
+        name=example or name,
+        locked_joints=locked_joints,
+        gravity=gravity,
+        package_dirs=dirs,
+    )
+
+
+def robot_from_urdf_text(
+    text: str,
+    *,
+    path: Path | None = None,
+    name: str | None = None,
+    locked_joints: Sequence[str] = (),
+    gravity: Sequence[float] | None = None,
+    package_dirs: Sequence[Path] = (),
+) -> Robot:
+    """Build a :class:`Robot` from URDF text (see :func:`load_robot` for the arguments).
+
+    ``path`` is where the text came from (for messages and geometry), if anywhere.
+    """
+    label = str(path) if path is not None else "<urdf text>"
+    check_urdf_text(label, text)
     try:
         full = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
-        raise RobotLoadError(str(path), f"Pinocchio cannot build a model ({exc})") from exc
+        raise RobotLoadError(label, f"Pinocchio cannot build a model ({exc})") from exc
     if full.nv == 0:
-        raise RobotLoadError(str(path), "the model has no movable joint")
+        raise RobotLoadError(label, "the model has no movable joint")
 
     locked = tuple(locked_joints)
     movable = [str(n) for n in list(full.names)[1:]]
@@ -310,18 +334,18 @@ def load_robot(
     else:
         model = full
     if model.nv == 0:
-        raise RobotLoadError(str(path), "every joint is locked; leave at least one free")
-    _check_nq_equals_nv(model, str(path))
+        raise RobotLoadError(label, "every joint is locked; leave at least one free")
+    _check_nq_equals_nv(model, label)
     if gravity is not None:
         g = np.asarray(gravity, dtype=float)
         model.gravity.linear = g
         full.gravity.linear = g
-    robot_name = ET.fromstring(text).get("name") or name
+    robot_name = name or ET.fromstring(text).get("name") or "robot"
     return Robot(
         model=model,
-        name=example or robot_name,
+        name=robot_name,
         urdf_path=path,
-        package_dirs=dirs,
+        package_dirs=list(package_dirs),
         locked_joints=locked,
         full_model=full,
         q_reference=q_ref,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
+import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -154,6 +155,168 @@ class InitialSpec(BaseModel):
         return self
 
 
+Number = float
+NumberOrList = float | list[float]
+MatrixLike = float | list[float] | list[list[float]]
+NonNegative = Annotated[float, Field(ge=0.0)]
+
+
+class TrajectorySpec(BaseModel):
+    """``[trajectory]``: x2d(t) of the position coordinates and λd(t).
+
+    ``kind = "cosine"``: start + amplitude (1 − cos(omega t)) (the paper's form);
+    ``"sine"``: start + amplitude sin(omega t + phase); ``"waypoints"``: ``times`` [s] and
+    ``points`` (one list of p values per time), a C² spline at rest at both ends. ``start``
+    defaults to x2 at the initial configuration. ``force``: λd [N] (scalar or one per row),
+    reached after a smooth ``force_ramp`` [s] (0: from the start).
+    """
+
+    model_config = _CONFIG
+    kind: Literal["cosine", "sine", "waypoints"] = "cosine"
+    start: list[float] | None = None
+    amplitude: NumberOrList = 0.0
+    omega: float = 1.0
+    phase: NumberOrList = 0.0
+    times: list[float] | None = None
+    points: list[list[float]] | None = None
+    force: NumberOrList = 0.0
+    force_ramp: NonNegative = 0.0
+
+
+class RobustSpec(BaseModel):
+    """``[controller.robust]``: the robust term (62)."""
+
+    model_config = _CONFIG
+    rho: PositiveFloat | Literal["bounds"] = 10.0
+    epsilon: PositiveFloat = 0.1
+    layer: Literal["exponential", "constant", "exponential_floor"] = "exponential"
+    rate: PositiveFloat = 1.0
+    floor: NonNegative = 0.0
+    margin: Annotated[float, Field(ge=1.0)] = 1.2
+
+
+class ComputedTorqueSpec(BaseModel):
+    """``[controller.computed_torque]``: the baseline's PD gains."""
+
+    model_config = _CONFIG
+    kp: PositiveFloat = 100.0
+    kd: PositiveFloat = 20.0
+
+
+class ControllerSpec(BaseModel):
+    """``[controller]``: kind, rate and gains.
+
+    Gains either in the paper's form (``alpha``, ``Gamma``, ``Rinv``, optional ``K``; scalars,
+    diagonals or matrices) or as weights (``Q`` (2p × 2p), ``R``) solved by the Riccati
+    equation (46).
+    """
+
+    model_config = _CONFIG
+    kind: Literal["mnif", "optimal", "computed_torque"] = "mnif"
+    rate: PositiveFloat = 1000.0
+    alpha: PositiveFloat | None = None
+    Gamma: MatrixLike | None = None
+    Rinv: MatrixLike | None = None
+    K: MatrixLike | None = None
+    Q: list[list[float]] | None = None
+    R: MatrixLike | None = None
+    force_gain: PositiveFloat = 20.0
+    robust: RobustSpec = RobustSpec()
+    computed_torque: ComputedTorqueSpec = ComputedTorqueSpec()
+
+    @model_validator(mode="after")
+    def _one_gain_form(self) -> ControllerSpec:
+        paper = self.alpha is not None or self.Gamma is not None or self.Rinv is not None
+        weights = self.Q is not None or self.R is not None
+        if paper and weights:
+            raise ValueError("give the gains as (alpha, Gamma, Rinv) or as (Q, R), not both")
+        if weights and (self.Q is None or self.R is None):
+            raise ValueError("weights need both 'Q' and 'R'")
+        return self
+
+
+class LinkSpec(BaseModel):
+    """``[[plant.link]]``: the true inertial parameters of one link (only those given)."""
+
+    model_config = _CONFIG
+    name: str
+    mass: PositiveFloat | None = None
+    com: Vec3 | None = None
+    inertia: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
+
+
+class PayloadSpec(BaseModel):
+    """``[plant.payload]``: an unknown payload rigidly attached to a link."""
+
+    model_config = _CONFIG
+    link: str
+    mass: PositiveFloat
+    com: Vec3 = [0.0, 0.0, 0.0]
+    inertia: Annotated[list[float], Field(min_length=6, max_length=6)] = [0.0] * 6
+
+
+class TwoLinkSpec(BaseModel):
+    """``[plant.two_link]``: the paper's (a, b, c) for the two-link arm (DESIGN §5)."""
+
+    model_config = _CONFIG
+    a: PositiveFloat
+    b: PositiveFloat
+    c: PositiveFloat
+
+
+class PlantSpec(BaseModel):
+    """``[plant]``: how the truth plant differs from the nominal model.
+
+    Seeded random draws within ``mass_scale``, ``inertia_scale`` and ``com_offset`` [m] for
+    every link with mass, then explicit ``[[plant.link]]`` or ``[plant.two_link]`` values,
+    then a ``[plant.payload]``.
+    """
+
+    model_config = _CONFIG
+    seed: int | None = None
+    mass_scale: Annotated[list[float], Field(min_length=2, max_length=2)] = [1.0, 1.0]
+    inertia_scale: Annotated[list[float], Field(min_length=2, max_length=2)] = [1.0, 1.0]
+    com_offset: NonNegative = 0.0
+    link: list[LinkSpec] = []
+    payload: PayloadSpec | None = None
+    two_link: TwoLinkSpec | None = None
+
+
+class DisturbanceSpec(BaseModel):
+    """``[disturbance]``: joint torques p(t) [N m] added to the plant's input."""
+
+    model_config = _CONFIG
+    kind: Literal["none", "constant", "sine", "step"] = "none"
+    value: NumberOrList = 0.0
+    amplitude: NumberOrList = 0.0
+    frequency: NonNegative = 0.0
+    phase: float = 0.0
+    time: NonNegative = 0.0
+
+
+class NoiseSpec(BaseModel):
+    """``[noise]``: standard deviations of the measurement noise on q, v and λ."""
+
+    model_config = _CONFIG
+    q: NonNegative = 0.0
+    v: NonNegative = 0.0
+    lam: NonNegative = 0.0
+
+
+class SimulationSpec(BaseModel):
+    """``[simulation]``: duration, integration, drift handling, divergence limits, seed."""
+
+    model_config = _CONFIG
+    duration: PositiveFloat = 10.0
+    substeps: Annotated[int, Field(ge=1)] = 1
+    integrator: Literal["rk4", "scipy"] = "rk4"
+    drift: Literal["projection", "baumgarte", "both", "none"] = "both"
+    baumgarte: NonNegative = 20.0
+    seed: int = 0
+    max_position_error: PositiveFloat = 3.0
+    max_torque: PositiveFloat = 1e4
+
+
 class ScenarioSpec(BaseModel):
     """The whole validated spec."""
 
@@ -164,33 +327,83 @@ class ScenarioSpec(BaseModel):
     constraint: list[ConstraintSpec] = Field(min_length=1)
     partition: PartitionSpec = PartitionSpec()
     initial: InitialSpec = InitialSpec()
+    trajectory: TrajectorySpec | None = None
+    controller: ControllerSpec = ControllerSpec()
+    plant: PlantSpec = PlantSpec()
+    disturbance: DisturbanceSpec = DisturbanceSpec()
+    noise: NoiseSpec = NoiseSpec()
+    simulation: SimulationSpec = SimulationSpec()
 
 
-_TABLE_STYLE = {"constraint": "[[constraint]]"}
+_SURFACE_MODELS: dict[str, type[BaseModel]] = {}
+_TYPE_TAGS = {"float", "int", "str", "bool", "list", "dict"}
 
 
-def _format_location(loc: tuple[Any, ...], data: Mapping[str, Any]) -> tuple[str, str]:
-    """Turn a pydantic error location into ('[[constraint]] #2', "key 'radius'")."""
+def _submodel(annotation: Any) -> tuple[type[BaseModel] | None, bool]:
+    """The BaseModel inside an annotation (Optional[...], list[...]) and whether it is a list."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation, False
+    origin = typing.get_origin(annotation)
+    for arg in typing.get_args(annotation):
+        model, is_list = _submodel(arg)
+        if model is not None:
+            return model, is_list or origin is list
+    return None, False
+
+
+def _walk(
+    loc: tuple[Any, ...], data: Mapping[str, Any]
+) -> tuple[str, list[str], type[BaseModel] | None]:
+    """Follow an error location through the spec models.
+
+    Returns the TOML table it falls in (``[controller.robust]``, ``[[constraint]] #2``), the
+    remaining key path, and the model of that table (None when unknown).
+    """
+    model: type[BaseModel] | None = ScenarioSpec
+    table: list[str] = []
+    label = ""
     parts = list(loc)
-    if not parts:
-        return "", ""
-    head = str(parts.pop(0))
-    table = _TABLE_STYLE.get(head, f"[{head}]")
-    if head == "constraint" and parts and isinstance(parts[0], int):
-        idx = parts.pop(0)
-        table = f"[[constraint]] #{idx + 1}"
-        surface = None
-        items = data.get("constraint")
-        if isinstance(items, list) and idx < len(items) and isinstance(items[idx], dict):
-            surface = items[idx].get("surface")
-        if parts and parts[0] == surface:
-            parts.pop(0)
-    if not parts:
-        if head not in _TABLE_STYLE and head not in ScenarioSpec.model_fields:
-            return "", f"unknown table [{head}]"
-        return table, ""
-    key = ".".join(str(p) for p in parts)
-    return table, f"key {key!r}"
+    node: Any = data
+    while parts and model is not None:
+        name = str(parts[0])
+        field = model.model_fields.get(name)
+        if field is None:
+            break
+        sub, is_list = _submodel(field.annotation)
+        if name == "constraint" and model is ScenarioSpec:
+            sub, is_list = None, True
+        if sub is None and not (is_list and name == "constraint"):
+            break
+        parts.pop(0)
+        table.append(name)
+        node = node.get(name) if isinstance(node, Mapping) else None
+        if is_list:
+            idx = parts.pop(0) if parts and isinstance(parts[0], int) else None
+            label = f"[[{'.'.join(table)}]]" + (f" #{idx + 1}" if idx is not None else "")
+            item = (
+                node[idx]
+                if isinstance(node, list) and idx is not None and idx < len(node)
+                else None
+            )
+            node = item
+            if name == "constraint":
+                surface = item.get("surface") if isinstance(item, Mapping) else None
+                if parts and parts[0] == surface:
+                    parts.pop(0)
+                model = _SURFACE_MODELS.get(str(surface))
+                break
+            model = sub
+        else:
+            label = f"[{'.'.join(table)}]"
+            model = sub
+    rest = [str(p) for p in parts]
+    # drop pydantic's union-member tags (float, list[float], constrained-float ...)
+    rest = [p for p in rest if (p.isidentifier() and p not in _TYPE_TAGS) or p.isdigit()]
+    return label, rest, model
+
+
+def _suggest_list(name: str, valid: list[str]) -> str:
+    return f"{_suggest(name, valid)}; valid: {', '.join(valid)}"
 
 
 def _suggest(name: str, valid: list[str]) -> str:
@@ -200,25 +413,23 @@ def _suggest(name: str, valid: list[str]) -> str:
 
 def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[str, str]:
     loc = tuple(err.get("loc", ()))
-    table, key = _format_location(loc, data)
     kind = err.get("type", "")
     if kind == "extra_forbidden":
+        table, rest, model = _walk(loc[:-1], data)
         name = str(loc[-1])
-        valid: list[str] = []
-        if len(loc) == 1:
+        if not table:
             valid = list(ScenarioSpec.model_fields)
-            return (
-                "",
-                f"unknown table or key {name!r}{_suggest(name, valid)}; valid: {', '.join(valid)}",
-            )
+            return "", f"unknown table or key {name!r}{_suggest_list(name, valid)}"
         problem = f"unknown key {name!r}"
-        model = _model_at(loc[:-1], data)
-        if model is not None:
-            valid = [k for k in model.model_fields]
-            problem += f"{_suggest(name, valid)}; valid keys: {', '.join(valid)}"
+        if model is not None and not rest:
+            problem += _suggest_list(name, list(model.model_fields)).replace(
+                "; valid:", "; valid keys:"
+            )
         return table, problem
+    table, rest, _ = _walk(loc, data)
+    key = f"key {'.'.join(rest)!r}" if rest else ""
     if kind == "missing":
-        return table, f"missing {key}"
+        return table, f"missing {key}" if key else "missing table"
     if kind == "union_tag_invalid":
         ctx = err.get("ctx", {})
         return table, (
@@ -233,29 +444,6 @@ def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[st
     shown = "" if isinstance(got, dict) else f" (got {got!r})"
     where = f"{key}: " if key else ""
     return table, f"{where}{msg}{shown}"
-
-
-def _model_at(loc: tuple[Any, ...], data: Mapping[str, Any]) -> type[BaseModel] | None:
-    if not loc:
-        return ScenarioSpec
-    head = loc[0]
-    if head == "constraint" and len(loc) >= 2 and isinstance(loc[1], int):
-        items = data.get("constraint", [])
-        surface = items[loc[1]].get("surface") if loc[1] < len(items) else None
-        by_tag: dict[str, type[BaseModel]] = {
-            "plane": PlaneSpec,
-            "sphere": SphereSpec,
-            "cylinder": CylinderSpec,
-            "circle": CircleSpec,
-            "line": LineSpec,
-            "point": PointSpec,
-        }
-        return by_tag.get(str(surface))
-    field = ScenarioSpec.model_fields.get(str(head))
-    ann = field.annotation if field else None
-    if isinstance(ann, type) and issubclass(ann, BaseModel):
-        return ann
-    return None
 
 
 def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec:
@@ -297,3 +485,15 @@ def read_spec(path: str | Path) -> tuple[ScenarioSpec, Path]:
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(str(p), "", f"malformed TOML: {exc}") from exc
     return validate_spec(data, str(p)), p.resolve().parent
+
+
+_SURFACE_MODELS.update(
+    {
+        "plane": PlaneSpec,
+        "sphere": SphereSpec,
+        "cylinder": CylinderSpec,
+        "circle": CircleSpec,
+        "line": LineSpec,
+        "point": PointSpec,
+    }
+)

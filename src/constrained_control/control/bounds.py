@@ -1,0 +1,65 @@
+r"""An online bound ρ(q, v, t) on the lumped uncertainty ‖w‖ (Assumption 5, eq. 28).
+
+The truth plant differs from the nominal model by inertial parameters Δθ (10 per body) and a
+disturbance p(t). In joint space that mismatch is :math:`Y(q, \dot q, \ddot q)\,\Delta\theta - p`
+with Y Pinocchio's joint-torque regressor (``rnea = Y θ``); on the manifold it enters the
+reduced dynamics as :math:`\delta_2 = T_2^\top (p - Y\Delta\theta)` and the closed loop as
+:math:`w = \alpha\,\delta_2`. For a box :math:`|\Delta\theta_j| \le \bar\theta_j` and
+:math:`\|p\| \le \bar p`,
+
+.. math::
+
+    \|w\| \le \rho = \kappa\,\alpha\,\big(\,\big\|\,|T_2^\top Y|\,\bar\theta\,\big\|
+                   + \|T_2\|_F\,\bar p\big)
+
+evaluated at the commanded acceleration, with a safety factor κ ≥ 1 (``margin``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .gains import InvalidGains
+
+
+@dataclass(frozen=True)
+class RegressorBound:
+    """ρ from the regressor over a parameter box plus a disturbance bound.
+
+    Attributes:
+        theta_bound: Elementwise bound on |θ_true − θ_nominal| (10 nb,).
+        disturbance_bound: Bound on ‖p(t)‖ [N m].
+        alpha: The scale α of T11 = αI.
+        margin: Safety factor κ ≥ 1.
+    """
+
+    theta_bound: np.ndarray
+    disturbance_bound: float
+    alpha: float
+    margin: float = 1.2
+
+    def __post_init__(self) -> None:
+        if not (self.margin >= 1.0 and math.isfinite(self.margin)):
+            raise InvalidGains("robust_parameter", f"rho margin must be >= 1, got {self.margin}")
+        if self.disturbance_bound < 0 or np.any(np.asarray(self.theta_bound) < 0):
+            raise InvalidGains("robust_parameter", "uncertainty bounds must be >= 0")
+
+    def compute(
+        self,
+        model: pin.Model,
+        data: pin.Data,
+        q: np.ndarray,
+        v: np.ndarray,
+        qdd: np.ndarray,
+        T2: np.ndarray,
+    ) -> float:
+        """ρ at a state and commanded joint acceleration qdd (nv,), T2 (nv, p)."""
+        Y = pin.computeJointTorqueRegressor(model, data, q, v, qdd)
+        per_coordinate = np.abs(T2.T @ Y) @ self.theta_bound
+        norm_t2 = math.sqrt(float(np.vdot(T2, T2)))
+        lumped = math.sqrt(float(per_coordinate @ per_coordinate))
+        return self.margin * self.alpha * (lumped + norm_t2 * self.disturbance_bound)

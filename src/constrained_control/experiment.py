@@ -1,0 +1,347 @@
+"""From a scenario spec to a closed-loop run: reference, controller, truth plant, settings.
+
+:func:`build_experiment` composes the stages (each usable alone) from the spec's
+``[trajectory]``, ``[controller]``, ``[plant]``, ``[disturbance]``, ``[noise]`` and
+``[simulation]`` tables; :func:`run_experiment` runs it and writes every output.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .control.bounds import RegressorBound
+from .control.controller import ComputedTorqueController, MnifController
+from .control.gains import RiccatiGains, gains_from_paper, solve_riccati
+from .control.robust import BoundaryLayer, RobustTerm
+from .errors import SpecError
+from .robot import robot_from_urdf_text
+from .scenario import Scenario, load_scenario
+from .simulation.perturb import (
+    LinkOverride,
+    Payload,
+    Uncertainty,
+    parameter_bounds,
+    perturb_urdf,
+    two_link_parameters,
+)
+from .simulation.plant import Disturbance, MeasurementNoise, TruthPlant
+from .simulation.simulate import SimulationResult, SimulationSettings, simulate
+from .spec import ControllerSpec, ScenarioSpec
+from .trajectory import ForceProfile, TaskReference, make_motion
+
+CONTROLLER_KINDS = ("mnif", "optimal", "computed_torque")
+
+
+@dataclass(eq=False)
+class Experiment:
+    """Everything a closed-loop run needs.
+
+    Attributes:
+        scenario: The nominal scenario (the controller's model).
+        reference: x2d(t), λd(t).
+        controller: The controller (nominal model only).
+        plant: The truth plant.
+        plant_urdf: The truth plant's URDF text (written as ``plant.urdf``).
+        settings: Simulation settings.
+        noise: Measurement noise (None when off).
+        description: A JSON-friendly summary of the choices made.
+    """
+
+    scenario: Scenario
+    reference: TaskReference
+    controller: MnifController | ComputedTorqueController
+    plant: TruthPlant
+    plant_urdf: str
+    settings: SimulationSettings
+    noise: MeasurementNoise | None
+    description: dict[str, Any]
+
+    def run(self, progress: Any = None) -> SimulationResult:
+        """Simulate from the scenario's start configuration, at rest."""
+        return simulate(
+            self.plant,
+            self.controller,
+            self.scenario.q0,
+            None,
+            self.settings,
+            self.noise,
+            progress=progress,
+        )
+
+
+def _spec_of(scenario: Scenario) -> ScenarioSpec:
+    if scenario.spec is None:
+        raise SpecError("<python>", "", "the scenario has no spec; build the stages directly")
+    return scenario.spec
+
+
+def build_reference(scenario: Scenario) -> TaskReference:
+    """The task reference from ``[trajectory]`` (at rest at x2(q0) with λd = 0 when absent)."""
+    spec = _spec_of(scenario)
+    dyn = scenario.dynamics
+    part = dyn.ensure_partition(scenario.q0)
+    p, m = dyn.n - dyn.m, dyn.m
+    x20 = scenario.q0.take(part.p_idx)
+    tr = spec.trajectory
+    where = str(scenario.path or "<dict>")
+    try:
+        if tr is None:
+            motion = make_motion("cosine", p, x20)
+            force = ForceProfile(np.zeros(m))
+        else:
+            start = np.asarray(tr.start, dtype=float) if tr.start is not None else x20
+            motion = make_motion(
+                tr.kind,
+                p,
+                start,
+                amplitude=tr.amplitude,
+                omega=tr.omega,
+                phase=tr.phase,
+                times=tr.times,
+                points=tr.points,
+            )
+            value = np.asarray(tr.force, dtype=float)
+            value = np.full(m, float(value)) if value.ndim == 0 else value.reshape(-1)
+            if value.shape != (m,):
+                raise SpecError(
+                    where, "[trajectory]", f"key 'force' needs {m} values (one per row)"
+                )
+            force = ForceProfile(value, tr.force_ramp)
+    except SpecError:
+        raise
+    except Exception as exc:
+        from .errors import ConstrainedControlError
+
+        if isinstance(exc, ConstrainedControlError):
+            raise SpecError(where, "[trajectory]", str(exc)) from exc
+        raise
+    return TaskReference(motion, force)
+
+
+def build_gains(spec: ControllerSpec, p: int, where: str = "<dict>") -> RiccatiGains:
+    """Riccati gains from ``[controller]`` (paper form or weights); the paper's by default."""
+    from .errors import ConstrainedControlError
+
+    try:
+        if spec.Q is not None and spec.R is not None:
+            R = np.asarray(spec.R, dtype=float)
+            R = np.eye(p) * float(R) if R.ndim == 0 else (np.diag(R) if R.ndim == 1 else R)
+            return solve_riccati(np.asarray(spec.Q, dtype=float), R)
+        alpha = spec.alpha if spec.alpha is not None else 1.0
+        Gamma = spec.Gamma if spec.Gamma is not None else 5.0
+        Rinv = spec.Rinv if spec.Rinv is not None else 20.0
+        return gains_from_paper(alpha, Gamma, Rinv, spec.K, p=p)
+    except ConstrainedControlError as exc:
+        raise _prefixed(exc, where) from exc
+
+
+def _prefixed(exc: Exception, where: str) -> Exception:
+    exc.args = (f"{where}: [controller]: {exc}",)
+    return exc
+
+
+def _plant_pieces(
+    spec: ScenarioSpec,
+) -> tuple[list[LinkOverride], Uncertainty | None, Payload | None]:
+    ps = spec.plant
+    overrides: list[LinkOverride] = []
+    if ps.two_link is not None:
+        overrides.append(two_link_parameters(ps.two_link.a, ps.two_link.b, ps.two_link.c))
+    for link in ps.link:
+        overrides.append(
+            LinkOverride(
+                link.name,
+                mass=link.mass,
+                com=tuple(link.com) if link.com is not None else None,  # type: ignore[arg-type]
+                inertia=tuple(link.inertia) if link.inertia is not None else None,  # type: ignore[arg-type]
+            )
+        )
+    box = (tuple(ps.mass_scale), tuple(ps.inertia_scale), ps.com_offset)
+    uncertainty = None
+    if box != ((1.0, 1.0), (1.0, 1.0), 0.0):
+        uncertainty = Uncertainty(
+            mass_scale=tuple(ps.mass_scale),  # type: ignore[arg-type]
+            inertia_scale=tuple(ps.inertia_scale),  # type: ignore[arg-type]
+            com_offset=ps.com_offset,
+        )
+    payload = None
+    if ps.payload is not None:
+        pl = ps.payload
+        payload = Payload(pl.link, pl.mass, tuple(pl.com), tuple(pl.inertia))  # type: ignore[arg-type]
+    return overrides, uncertainty, payload
+
+
+def build_experiment(
+    scenario: Scenario,
+    *,
+    controller: str | None = None,
+    duration: float | None = None,
+    seed: int | None = None,
+) -> Experiment:
+    """Compose reference, controller, truth plant and settings from the scenario's spec.
+
+    Args:
+        scenario: A scenario loaded from a spec.
+        controller: Override ``[controller] kind`` ("mnif", "optimal", "computed_torque").
+        duration: Override ``[simulation] duration`` [s].
+        seed: Override ``[simulation] seed`` (noise) and ``[plant] seed`` (random draws).
+
+    Raises:
+        ConstrainedControlError: Bad gains, inconsistent plant parameters, bad settings.
+    """
+    from .errors import ConstrainedControlError
+
+    spec = _spec_of(scenario)
+    where = str(scenario.path or "<dict>")
+    robot = scenario.robot
+    dyn = scenario.dynamics
+    part = dyn.ensure_partition(scenario.q0)
+    if not part.fixed:
+        dyn.partition = dataclasses.replace(part, fixed=True)
+    p = dyn.n - dyn.m
+    reference = build_reference(scenario)
+    sim = spec.simulation
+    sim_seed = sim.seed if seed is None else seed
+    plant_seed = (
+        (spec.plant.seed if spec.plant.seed is not None else sim.seed) if seed is None else seed
+    )
+
+    # truth plant
+    overrides, uncertainty, payload = _plant_pieces(spec)
+    if robot.urdf_path is None:
+        raise SpecError(where, "[robot]", "the nominal robot has no URDF file to perturb")
+    try:
+        plant_text = perturb_urdf(
+            robot.urdf_path,
+            overrides=overrides,
+            uncertainty=uncertainty,
+            payload=payload,
+            seed=plant_seed,
+        )
+        plant_robot = robot_from_urdf_text(
+            plant_text,
+            path=None,
+            name=f"{robot.name} (truth plant)",
+            locked_joints=robot.locked_joints,
+            gravity=list(robot.model.gravity.linear),
+            package_dirs=robot.package_dirs,
+        )
+        ds = spec.disturbance
+        disturbance = Disturbance.build(
+            ds.kind, robot.nv, ds.value, ds.amplitude, ds.frequency, ds.phase, ds.time
+        )
+        baumgarte = sim.baumgarte if sim.drift in ("baumgarte", "both") else 0.0
+        plant = TruthPlant(plant_robot, scenario.constraint.constraints, disturbance, baumgarte)
+    except ConstrainedControlError as exc:
+        raise _prefixed_table(exc, where, "[plant]") from exc
+
+    # controller
+    cs = spec.controller
+    kind = controller or cs.kind
+    if kind not in CONTROLLER_KINDS:
+        raise SpecError(
+            where, "[controller]", f"unknown controller {kind!r}; use {', '.join(CONTROLLER_KINDS)}"
+        )
+    description: dict[str, Any] = {"controller": kind, "plant_seed": plant_seed}
+    ctrl: MnifController | ComputedTorqueController
+    try:
+        if kind == "computed_torque":
+            ct = cs.computed_torque
+            ctrl = ComputedTorqueController(dyn, reference, ct.kp, ct.kd, cs.rate)
+            description.update(kp=ct.kp, kd=ct.kd)
+        else:
+            gains = build_gains(cs, p, where)
+            robust = None
+            bound = None
+            if kind == "mnif":
+                rs = cs.robust
+                layer = BoundaryLayer(rs.layer, rs.rate, rs.floor)
+                rho0 = 0.0 if rs.rho == "bounds" else float(rs.rho)
+                robust = RobustTerm(rho0, rs.epsilon, layer)
+                if rs.rho == "bounds":
+                    theta = parameter_bounds(
+                        robot.urdf_path,
+                        uncertainty,
+                        payload,
+                        overrides,
+                        seed=plant_seed + 1,
+                        locked_joints=robot.locked_joints,
+                    )
+                    bound = RegressorBound(theta, disturbance.bound(), gains.alpha, rs.margin)
+                description.update(
+                    rho=rs.rho, epsilon=rs.epsilon, layer=rs.layer, layer_rate=rs.rate
+                )
+            ctrl = MnifController(
+                dyn, reference, gains, cs.force_gain, robust, cs.rate, bound, name=kind
+            )
+            description.update(
+                alpha=gains.alpha,
+                Gamma=gains.T12.tolist(),
+                Rinv=gains.Rinv.tolist(),
+                K=gains.K.tolist(),
+                riccati_residual=gains.residual(),
+                force_gain=cs.force_gain,
+            )
+        settings = SimulationSettings(
+            duration=duration if duration is not None else sim.duration,
+            rate=cs.rate,
+            substeps=sim.substeps,
+            integrator=sim.integrator,
+            drift=sim.drift,
+            max_position_error=sim.max_position_error,
+            max_torque=sim.max_torque,
+        )
+    except SpecError:
+        raise
+    except ConstrainedControlError as exc:
+        raise _prefixed_table(exc, where, "[controller]") from exc
+    ns = spec.noise
+    noise = (
+        MeasurementNoise(ns.q, ns.v, ns.lam, seed=sim_seed) if (ns.q or ns.v or ns.lam) else None
+    )
+    description.update(
+        duration=settings.duration,
+        rate=settings.rate,
+        integrator=settings.integrator,
+        substeps=settings.substeps,
+        drift=settings.drift,
+        baumgarte=baumgarte,
+        seed=sim_seed,
+        disturbance=ds.kind,
+        force_coordinates=dyn.partition.force_names if dyn.partition else [],
+        position_coordinates=dyn.partition.position_names if dyn.partition else [],
+    )
+    return Experiment(scenario, reference, ctrl, plant, plant_text, settings, noise, description)
+
+
+def _prefixed_table(exc: Exception, where: str, table: str) -> Exception:
+    msg = str(exc)
+    if not msg.startswith(where):
+        exc.args = (f"{where}: {table}: {msg}",)
+    return exc
+
+
+def load_experiment(path: str | Path, **overrides: Any) -> Experiment:
+    """:func:`load_scenario` then :func:`build_experiment`."""
+    return build_experiment(load_scenario(path), **overrides)
+
+
+def default_out_dir(spec_path: str | Path) -> Path:
+    """``runs/<spec stem>`` under the current folder."""
+    return Path("runs") / Path(spec_path).stem
+
+
+__all__ = [
+    "CONTROLLER_KINDS",
+    "Experiment",
+    "build_experiment",
+    "build_gains",
+    "build_reference",
+    "default_out_dir",
+    "load_experiment",
+]

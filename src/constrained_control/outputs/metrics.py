@@ -1,0 +1,70 @@
+"""Scalar figures of merit of a run (``metrics.json``).
+
+Norms are over the position coordinates (for position errors, rad or m) and over the
+constraint rows (for force errors, N); ``*_final`` is the maximum over the last 20 % of the
+run's ticks; RMS is over all ticks.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..simulation.simulate import SimulationResult
+
+FINAL_FRACTION = 0.2
+
+
+def _final_slice(n: int) -> slice:
+    return slice(max(0, math.floor(n * (1.0 - FINAL_FRACTION))), n)
+
+
+def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]:
+    """The metrics of a run.
+
+    Keys: ``status``, ``reason``, ``position_error_rms``, ``position_error_final`` (rad or m),
+    ``force_error_rms``, ``force_error_final`` [N], ``constraint_violation_max`` [m] (drift
+    before projection), ``torque_peak`` (per joint, N m), ``torque_total_variation`` (per joint
+    and ``torque_total_variation_sum``: Σ|τ_k+1 − τ_k|, a chattering measure, N m),
+    ``lyapunov_initial``/``lyapunov_final`` [J], ``chattering_time`` [s or null], ``steps``,
+    ``sim_time_s``, ``wall_time_s``, ``realtime_factor`` (simulated s per wall s).
+    """
+    log = result.log
+    n = int(log["t"].size)
+    out: dict[str, Any] = {"status": result.status, "reason": result.reason, "steps": n}
+    if n == 0:
+        out.update(sim_time_s=0.0, wall_time_s=result.wall_time)
+        return out
+    pos = np.linalg.norm(log["x2"] - log["x2d"], axis=1)
+    force = np.linalg.norm(log["lam"] - log["lam_d"], axis=1)
+    fin = _final_slice(n)
+    tau = log["tau"]
+    tv = np.abs(np.diff(tau, axis=0)).sum(axis=0) if n > 1 else np.zeros(tau.shape[1])
+    V = log["V"]
+    dt = float(log["t"][1] - log["t"][0]) if n > 1 else 0.0
+    sim_time = float(log["t"][-1] + dt)
+
+    def finite(x: float) -> float | None:
+        return float(x) if math.isfinite(x) else None
+
+    out.update(
+        position_error_rms=float(np.sqrt(np.mean(pos**2))),
+        position_error_final=float(pos[fin].max()),
+        position_error_max=float(pos.max()),
+        force_error_rms=float(np.sqrt(np.mean(force**2))),
+        force_error_final=float(force[fin].max()),
+        constraint_violation_max=float(log["drift"].max()),
+        torque_peak={name: float(x) for name, x in zip(joint_names, np.abs(tau).max(axis=0), strict=True)},
+        torque_total_variation={name: float(x) for name, x in zip(joint_names, tv, strict=True)},
+        torque_total_variation_sum=float(tv.sum()),
+        lyapunov_initial=finite(V[0]),
+        lyapunov_final=finite(V[-1]),
+        chattering_time=result.chattering_time,
+        sim_time_s=sim_time,
+        wall_time_s=float(result.wall_time),
+        realtime_factor=float(sim_time / result.wall_time) if result.wall_time > 0 else None,
+        projections=int(result.extra.get("projections", 0)),
+    )
+    return out

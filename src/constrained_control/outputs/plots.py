@@ -1,0 +1,81 @@
+"""The paper's Figs. 2–6 as PNG files (matplotlib, Agg backend).
+
+- ``fig2_trajectory.png``: x2 and x2d against time (paper Fig. 2);
+- ``fig3_position_error.png``: x2 − x2d (Fig. 3);
+- ``fig4_force_error.png``: λ − λd (Fig. 4);
+- ``fig5_torque_<joint>.png``, ``fig6_torque_<joint>.png`` ...: the torque of each joint, in
+  Pinocchio order (Figs. 5 and 6 for the paper's two joints).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_figures(
+    out_dir: Path,
+    log: dict[str, np.ndarray],
+    joint_names: list[str],
+    position_names: list[str],
+    title: str = "",
+) -> list[Path]:
+    """Write the figures into ``out_dir``; return their paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t = log["t"]
+    paths: list[Path] = []
+    suffix = f" — {title}" if title else ""
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for i, name in enumerate(position_names):
+        (line,) = ax.plot(t, log["x2"][:, i], label=f"{name}")
+        ax.plot(t, log["x2d"][:, i], "--", color=line.get_color(), label=f"{name} desired")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("x2 [rad]")
+    ax.set_title("Trajectory and desired trajectory" + suffix)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out_dir / "fig2_trajectory.png"))
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for i, name in enumerate(position_names):
+        ax.plot(t, log["x2"][:, i] - log["x2d"][:, i], label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("x2 - x2d [rad]")
+    ax.set_title("Position error" + suffix)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out_dir / "fig3_position_error.png"))
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    err = log["lam"] - log["lam_d"]
+    for i in range(err.shape[1]):
+        ax.plot(t, err[:, i], label=f"row {i}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("lambda - lambda_d [N]")
+    ax.set_title("Force error" + suffix)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out_dir / "fig4_force_error.png"))
+
+    for j, name in enumerate(joint_names):
+        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        ax.plot(t, log["tau"][:, j])
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"tau_{j + 1} [N m]")
+        ax.set_title(f"Torque applied to joint {j + 1} ({name})" + suffix)
+        ax.grid(alpha=0.3)
+        paths.append(_save(fig, out_dir / f"fig{5 + j}_torque_{name}.png"))
+    return paths
