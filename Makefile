@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml
 
 demo: setup
 	$(BIN)/constrained-control inspect robots/two_link/paper.toml
+	$(BIN)/constrained-control simulate robots/two_link/paper.toml --out runs/paper
 
 test: setup
 	$(BIN)/python -m pytest

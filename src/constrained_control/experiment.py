@@ -123,8 +123,13 @@ def build_reference(scenario: Scenario) -> TaskReference:
     return TaskReference(motion, force)
 
 
-def build_gains(spec: ControllerSpec, p: int, where: str = "<dict>") -> RiccatiGains:
-    """Riccati gains from ``[controller]`` (paper form or weights); the paper's by default."""
+def build_gains(
+    spec: ControllerSpec, p: int, where: str = "<dict>", M2: np.ndarray | None = None
+) -> RiccatiGains:
+    """Riccati gains from ``[controller]`` (paper form or weights); the paper's by default.
+
+    ``M2`` is M2*(q0), needed for ``Rinv = "inertia"``.
+    """
     from .errors import ConstrainedControlError
 
     try:
@@ -134,7 +139,11 @@ def build_gains(spec: ControllerSpec, p: int, where: str = "<dict>") -> RiccatiG
             return solve_riccati(np.asarray(spec.Q, dtype=float), R)
         alpha = spec.alpha if spec.alpha is not None else 1.0
         Gamma = spec.Gamma if spec.Gamma is not None else 5.0
-        Rinv = spec.Rinv if spec.Rinv is not None else 20.0
+        Rinv: Any = spec.Rinv if spec.Rinv is not None else 20.0
+        if isinstance(Rinv, str):
+            if M2 is None:
+                raise SpecError(where, "[controller]", "Rinv = 'inertia' needs M2*(q0)")
+            Rinv = spec.bandwidth * 0.5 * (M2 + M2.T)
         return gains_from_paper(alpha, Gamma, Rinv, spec.K, p=p)
     except ConstrainedControlError as exc:
         raise _prefixed(exc, where) from exc
@@ -143,6 +152,56 @@ def build_gains(spec: ControllerSpec, p: int, where: str = "<dict>") -> RiccatiG
 def _prefixed(exc: Exception, where: str) -> Exception:
     exc.args = (f"{where}: [controller]: {exc}",)
     return exc
+
+
+def check_reference(
+    scenario: Scenario, reference: TaskReference, duration: float, samples: int = 200
+) -> float:
+    """Walk Ω(x2d(t)) over the run and return the worst partition conditioning met.
+
+    The controller's partition is fixed for the run (x2 must keep its meaning), so a desired
+    motion that leaves the reachable manifold, or drives J1 singular, is refused before the
+    run rather than found as a divergence.
+
+    Raises:
+        InfeasibleConstraint: x2d(t) has no Ω(x2d(t)) at some t (says when).
+        SingularPartition: cond(J1) along x2d(t) exceeds 100 (says when and how much).
+    """
+    from .errors import InfeasibleConstraint, SingularPartition
+    from .reduced import partition_condition
+
+    dyn = scenario.dynamics
+    part = dyn.ensure_partition(scenario.q0)
+    q = scenario.q0.copy()
+    worst = 0.0
+    for t in np.linspace(0.0, duration, samples):
+        q[part.p_idx] = reference.motion.sample(float(t)).x
+        rep = dyn.solve_omega(q)
+        if not rep.converged:
+            raise InfeasibleConstraint(
+                rep.residual,
+                rep.iterations,
+                f"the desired trajectory leaves the reachable manifold at t = {t:.2f} s "
+                f"(|Phi| = {rep.residual:.3g} m for x2d(t)); reduce its amplitude or move "
+                "the surface",
+            )
+        q = rep.q
+        _, J = dyn.constraint.compute_jacobian(q)
+        J1 = J.take(part.f_idx, axis=1)
+        try:
+            cond = partition_condition(J, np.linalg.inv(J1))
+        except np.linalg.LinAlgError:
+            cond = float("inf")
+        worst = max(worst, cond)
+        if not cond <= 100.0:
+            raise SingularPartition(
+                cond,
+                part.force_names,
+                f"along the desired trajectory the force coordinates {part.force_names} become "
+                f"singular at t = {t:.2f} s (cond(J1) = {cond:.3g}); change the trajectory or "
+                "[partition] force_coordinates",
+            )
+    return worst
 
 
 def _plant_pieces(
@@ -206,6 +265,11 @@ def build_experiment(
     p = dyn.n - dyn.m
     reference = build_reference(scenario)
     sim = spec.simulation
+    run_duration = duration if duration is not None else sim.duration
+    try:
+        worst_cond = check_reference(scenario, reference, run_duration)
+    except ConstrainedControlError as exc:
+        raise _prefixed_table(exc, where, "[trajectory]") from exc
     sim_seed = sim.seed if seed is None else seed
     plant_seed = (
         (spec.plant.seed if spec.plant.seed is not None else sim.seed) if seed is None else seed
@@ -247,7 +311,11 @@ def build_experiment(
         raise SpecError(
             where, "[controller]", f"unknown controller {kind!r}; use {', '.join(CONTROLLER_KINDS)}"
         )
-    description: dict[str, Any] = {"controller": kind, "plant_seed": plant_seed}
+    description: dict[str, Any] = {
+        "controller": kind,
+        "plant_seed": plant_seed,
+        "reference_max_cond_J1": worst_cond,
+    }
     ctrl: MnifController | ComputedTorqueController
     try:
         if kind == "computed_torque":
@@ -255,7 +323,7 @@ def build_experiment(
             ctrl = ComputedTorqueController(dyn, reference, ct.kp, ct.kd, cs.rate)
             description.update(kp=ct.kp, kd=ct.kd)
         else:
-            gains = build_gains(cs, p, where)
+            gains = build_gains(cs, p, where, dyn.compute(scenario.q0).M2)
             robust = None
             bound = None
             if kind == "mnif":

@@ -208,7 +208,9 @@ class ControllerSpec(BaseModel):
 
     Gains either in the paper's form (``alpha``, ``Gamma``, ``Rinv``, optional ``K``; scalars,
     diagonals or matrices) or as weights (``Q`` (2p × 2p), ``R``) solved by the Riccati
-    equation (46).
+    equation (46). ``Rinv = "inertia"`` sets R⁻¹ = ``bandwidth`` × M2*(q0) [1/s], the same
+    closed-loop bandwidth M2*⁻¹R⁻¹ on every coordinate (what a robot with light wrists needs:
+    a sampled loop is stable only while Δt λmax(M2*⁻¹R⁻¹) < 2).
     """
 
     model_config = _CONFIG
@@ -216,7 +218,8 @@ class ControllerSpec(BaseModel):
     rate: PositiveFloat = 1000.0
     alpha: PositiveFloat | None = None
     Gamma: MatrixLike | None = None
-    Rinv: MatrixLike | None = None
+    Rinv: MatrixLike | Literal["inertia"] | None = None
+    bandwidth: PositiveFloat = 20.0
     K: MatrixLike | None = None
     Q: list[list[float]] | None = None
     R: MatrixLike | None = None

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -275,4 +276,38 @@ class ComputedTorqueController:
         return ControlStep(_assemble_torque(terms, u1, u2), x2d, lam_d, math.nan, 0.0, math.nan)
 
 
-Controller = MnifController | ComputedTorqueController
+
+@dataclass(eq=False)
+class OpenLoopController:
+    """Open-loop torques τ(t) with the controller interface (for plant checks).
+
+    Args:
+        dynamics: A reduced model; only its partition is used (to log x2).
+        torque: τ(t) (nv,) [N m].
+    """
+
+    dynamics: ReducedDynamics
+    torque: Callable[[float], np.ndarray]
+    name: str = "open_loop"
+    chattering_time: float | None = field(default=None, init=False)
+
+    def reset(self, q0: np.ndarray) -> None:
+        """Freeze the partition chosen at q0."""
+        dyn = self.dynamics
+        part = dyn.ensure_partition(q0)
+        if not part.fixed:
+            from dataclasses import replace
+
+            dyn.partition = replace(part, fixed=True)
+        self._m = dyn.m
+        self._x2 = q0.take(dyn.partition.p_idx) if dyn.partition is not None else q0
+
+    def step(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> ControlStep:
+        """τ(t); x2d is reported as the current x2 (there is no reference)."""
+        part = self.dynamics.partition
+        assert part is not None
+        tau = np.asarray(self.torque(t), dtype=float)
+        return ControlStep(tau, q.take(part.p_idx), np.zeros(self._m), math.nan, 0.0, math.nan)
+
+
+Controller = MnifController | ComputedTorqueController | OpenLoopController
