@@ -88,19 +88,38 @@ def _orthonormal_complement(a: np.ndarray) -> np.ndarray:
 
 
 def _radial(
-    d: np.ndarray, P: np.ndarray, pdot: np.ndarray, what: str
-) -> tuple[float, np.ndarray, np.ndarray]:
-    """Distance ‖P d‖, its unit gradient u and (∇² ‖P d‖) ṗ for a projector P."""
-    w = P @ d
-    rho = math.sqrt(float(w @ w))
+    p: np.ndarray,
+    center: tuple[float, float, float],
+    axis: tuple[float, float, float],
+    pdot: np.ndarray,
+    what: str,
+) -> tuple[float, float, list[float], list[float]]:
+    """About the line through ``center`` along unit ``axis``: the axial distance a·(p − c),
+    the radial distance ρ = ‖P (p − c)‖, its unit gradient u and (∇²ρ) ṗ = (P ṗ − u (u·ṗ))/ρ.
+
+    Plain-float arithmetic: on 3-vectors it is several times cheaper than numpy calls.
+    """
+    a0, a1, a2 = axis
+    x, y, z = p.tolist()
+    d0, d1, d2 = x - center[0], y - center[1], z - center[2]
+    da = a0 * d0 + a1 * d1 + a2 * d2
+    w0, w1, w2 = d0 - a0 * da, d1 - a1 * da, d2 - a2 * da
+    rho = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if rho < 1e-9:
         raise InvalidConstraint(
             f"the frame is on the {what}, where the distance has no gradient; "
             "start the robot away from it"
         )
-    u = w / rho
-    Pp = P @ pdot
-    return rho, u, (Pp - u * float(u @ pdot)) / rho
+    u0, u1, u2 = w0 / rho, w1 / rho, w2 / rho
+    b0, b1, b2 = pdot.tolist()
+    pa = a0 * b0 + a1 * b1 + a2 * b2
+    s = u0 * b0 + u1 * b1 + u2 * b2
+    hp = [
+        (b0 - a0 * pa - u0 * s) / rho,
+        (b1 - a1 * pa - u1 * s) / rho,
+        (b2 - a2 * pa - u2 * s) / rho,
+    ]
+    return da, rho, [u0, u1, u2], hp
 
 
 @dataclass(frozen=True)
@@ -131,6 +150,7 @@ class Sphere:
 
     center: np.ndarray
     radius: float
+    _c: tuple[float, float, float] = field(repr=False, compare=False)
     kind: ClassVar[str] = "sphere"
     rows: ClassVar[int] = 1
     linear: ClassVar[bool] = False
@@ -138,19 +158,25 @@ class Sphere:
     def __init__(self, center: Sequence[float], radius: float) -> None:
         object.__setattr__(self, "center", _vector3(center, "sphere center"))
         object.__setattr__(self, "radius", _positive(radius, "sphere radius"))
+        object.__setattr__(self, "_c", tuple(self.center.tolist()))
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        d = p - self.center
-        rho = math.sqrt(float(d @ d))
+        # plain floats: 3-vectors cost less in Python arithmetic than in numpy calls
+        c0, c1, c2 = self._c
+        x, y, z = p.tolist()
+        d0, d1, d2 = x - c0, y - c1, z - c2
+        rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         if rho < 1e-9:
             raise InvalidConstraint(
                 "the frame is on the sphere's centre, where the distance has no gradient; "
                 "start the robot away from it"
             )
-        u = d / rho
-        hp = (pdot - u * float(u @ pdot)) / rho
-        return SurfaceTerms(np.array([rho - self.radius]), u[None, :], hp[None, :])
+        u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
+        a, b, c = pdot.tolist()
+        s = u0 * a + u1 * b + u2 * c
+        hp = [(a - u0 * s) / rho, (b - u1 * s) / rho, (c - u2 * s) / rho]
+        return SurfaceTerms(np.array([rho - self.radius]), np.array([[u0, u1, u2]]), np.array([hp]))
 
 
 @dataclass(frozen=True)
@@ -163,7 +189,8 @@ class Cylinder:
     center: np.ndarray
     axis: np.ndarray
     radius: float
-    _P: np.ndarray = field(repr=False, compare=False)
+    _c: tuple[float, float, float] = field(repr=False, compare=False)
+    _a: tuple[float, float, float] = field(repr=False, compare=False)
     kind: ClassVar[str] = "cylinder"
     rows: ClassVar[int] = 1
     linear: ClassVar[bool] = False
@@ -172,12 +199,13 @@ class Cylinder:
         object.__setattr__(self, "center", _vector3(center, "cylinder center"))
         object.__setattr__(self, "axis", _unit(axis, "cylinder axis"))
         object.__setattr__(self, "radius", _positive(radius, "cylinder radius"))
-        object.__setattr__(self, "_P", np.eye(3) - np.outer(self.axis, self.axis))
+        object.__setattr__(self, "_c", tuple(self.center.tolist()))
+        object.__setattr__(self, "_a", tuple(self.axis.tolist()))
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        rho, u, hp = _radial(p - self.center, self._P, pdot, "cylinder's axis")
-        return SurfaceTerms(np.array([rho - self.radius]), u[None, :], hp[None, :])
+        _, rho, u, hp = _radial(p, self._c, self._a, pdot, "cylinder's axis")
+        return SurfaceTerms(np.array([rho - self.radius]), np.array([u]), np.array([hp]))
 
 
 @dataclass(frozen=True)
@@ -191,7 +219,8 @@ class Circle:
     center: np.ndarray
     normal: np.ndarray
     radius: float
-    _P: np.ndarray = field(repr=False, compare=False)
+    _c: tuple[float, float, float] = field(repr=False, compare=False)
+    _n: tuple[float, float, float] = field(repr=False, compare=False)
     kind: ClassVar[str] = "circle"
     rows: ClassVar[int] = 2
     linear: ClassVar[bool] = False
@@ -200,14 +229,17 @@ class Circle:
         object.__setattr__(self, "center", _vector3(center, "circle center"))
         object.__setattr__(self, "normal", _unit(normal, "circle normal"))
         object.__setattr__(self, "radius", _positive(radius, "circle radius"))
-        object.__setattr__(self, "_P", np.eye(3) - np.outer(self.normal, self.normal))
+        object.__setattr__(self, "_c", tuple(self.center.tolist()))
+        object.__setattr__(self, "_n", tuple(self.normal.tolist()))
 
     def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
         """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        d = p - self.center
-        rho, u, hp = _radial(d, self._P, pdot, "circle's axis")
-        h = np.array([self.normal @ d, rho - self.radius])
-        return SurfaceTerms(h, np.vstack([self.normal, u]), np.vstack([np.zeros(3), hp]))
+        dn, rho, u, hp = _radial(p, self._c, self._n, pdot, "circle's axis")
+        return SurfaceTerms(
+            np.array([dn, rho - self.radius]),
+            np.array([self._n, u]),
+            np.array([[0.0, 0.0, 0.0], hp]),
+        )
 
 
 @dataclass(frozen=True)
@@ -298,7 +330,7 @@ class ConstraintEvaluation(NamedTuple):
     gamma: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ConstraintTerms:
     """Everything the reduction needs of the constraint at one state.
 
@@ -479,6 +511,18 @@ def check_state(
     Raises:
         StateError: Wrong length or non-finite entries.
     """
+    if (
+        type(q) is np.ndarray
+        and type(v) is np.ndarray
+        and q.dtype == np.float64
+        and v.dtype == np.float64
+        and q.shape == (robot.nq,)
+        and v.shape == (robot.nv,)
+    ):
+        # fast path (the control loop): right types and sizes, only finiteness to check
+        if not math.isfinite(float(q @ q) + float(v @ v)):
+            raise StateError("q or v has NaN or infinite entries (or absurdly large ones)")
+        return q, v
     q = np.asarray(q, dtype=float).reshape(-1)
     if q.shape != (robot.nq,):
         raise StateError(f"q has {q.size} entries, the model has nq = {robot.nq}")

@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -90,19 +90,22 @@ class _ForceFeedForward:
         return inertial + self._gravity_at_desired(t, x2d)
 
     def _gravity_at_desired(self, t: ReducedTerms, x2d: np.ndarray) -> np.ndarray:
-        """G1*(x2d) = G(Ω(x2d), x2d)[q1]: Newton for Ω(x2d), warm-started."""
+        """G1*(x2d) = G(Ω(x2d), x2d)[q1]: Newton for Ω(x2d), warm-started at the measured q1."""
         dyn = self.dynamics
         part = t.partition
         f = part.f_idx
-        qd = self.q_desired
+        qd = t.q.copy()
         qd[part.p_idx] = x2d
-        for _ in range(6):
-            phi, J = dyn.constraint.compute_jacobian(qd)
+        cs = dyn.constraint
+        for _ in range(4):
+            phi = cs.compute_phi(qd)
             if float(np.max(np.abs(phi))) <= 1e-11:
                 break
+            _, J = cs.compute_jacobian(qd)
             qd[f] -= invert_small(J.take(f, axis=1)) @ phi
         else:
-            qd[:] = dyn.solve_omega(qd).q
+            qd = dyn.solve_omega(qd).q
+        self.q_desired = qd
         G = pin.computeGeneralizedGravity(dyn.robot.model, dyn.data, qd)
         return G.take(f)
 
@@ -274,7 +277,6 @@ class ComputedTorqueController:
         u2 = terms.M2 @ (xdd2d - self.kd * xtd - self.kp * xt) + terms.C2 @ terms.xdot2 + terms.G2
         u1 = -(terms.J1.T @ lam_d) + self._ff.compute(terms, x2d, xd2d, xdd2d)
         return ControlStep(_assemble_torque(terms, u1, u2), x2d, lam_d, math.nan, 0.0, math.nan)
-
 
 
 @dataclass(eq=False)

@@ -56,7 +56,9 @@ def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[st
         force_error_rms=float(np.sqrt(np.mean(force**2))),
         force_error_final=float(force[fin].max()),
         constraint_violation_max=float(log["drift"].max()),
-        torque_peak={name: float(x) for name, x in zip(joint_names, np.abs(tau).max(axis=0), strict=True)},
+        torque_peak={
+            name: float(x) for name, x in zip(joint_names, np.abs(tau).max(axis=0), strict=True)
+        },
         torque_total_variation={name: float(x) for name, x in zip(joint_names, tv, strict=True)},
         torque_total_variation_sum=float(tv.sum()),
         lyapunov_initial=finite(V[0]),

@@ -189,6 +189,14 @@ class TruthPlant:
             raise InvalidDisturbance(f"baumgarte must be >= 0 rad/s, got {self.baumgarte}")
         self._k1 = 2.0 * self.baumgarte
         self._k2 = self.baumgarte**2
+        self._last_q: np.ndarray | None = None
+        self._last_v: np.ndarray | None = None
+        self._last_terms: tuple[np.ndarray, np.ndarray, np.ndarray, float] = (
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0),
+            0.0,
+        )
 
     @property
     def m(self) -> int:
@@ -196,18 +204,34 @@ class TruthPlant:
         return self.constraint.m
 
     def evaluate(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> PlantEvaluation:
-        """Full-space constrained dynamics at (q, v) under τ + p(t)."""
+        """Full-space constrained dynamics at (q, v) under τ + p(t).
+
+        The constraint terms of the last state are kept: called again with the very same
+        ``q`` and ``v`` objects (the first RK stage after the end-of-tick evaluation), only
+        the KKT solve is redone.
+        """
         model, data = self.robot.model, self.data
+        if q is self._last_q and v is self._last_v:
+            J, drift, phi, tangency = self._last_terms
+            pin.computeAllTerms(model, data, q, v)
+            total = self._total(t, tau)
+            qdd = pin.forwardDynamics(model, data, total, J, drift)
+            return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), phi, tangency)
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
         ct = self.constraint.compute_terms(data, v)
         Jv = ct.J @ v
         drift = ct.gamma
         if self._k1:
             drift = drift + self._k1 * Jv + self._k2 * ct.phi
+        tangency = float(np.abs(Jv).max())
+        self._last_q, self._last_v = q, v
+        self._last_terms = (ct.J, drift, ct.phi, tangency)
+        qdd = pin.forwardDynamics(model, data, q, v, self._total(t, tau), ct.J, drift)
+        return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), ct.phi, tangency)
+
+    def _total(self, t: float, tau: np.ndarray) -> np.ndarray:
         p = self.disturbance.torque(t)
-        total = tau if p is None else tau + p
-        qdd = pin.forwardDynamics(model, data, q, v, total, ct.J, drift)
-        return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), ct.phi, float(np.abs(Jv).max()))
+        return tau if p is None else tau + p
 
     def project(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Put (q, v) back on the manifold and its tangent space (drift handling)."""

@@ -1,0 +1,216 @@
+"""The composed controllers against closed forms and residuals of their closed loops."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from constrained_control.control.bounds import RegressorBound
+from constrained_control.control.controller import ComputedTorqueController, MnifController
+from constrained_control.control.gains import gains_from_paper
+from constrained_control.control.robust import BoundaryLayer, RobustTerm
+from constrained_control.experiment import load_experiment
+from constrained_control.scenario import load_scenario
+from constrained_control.trajectory import CosineReference, ForceProfile, TaskReference
+from constrained_control.verify import solve_kkt, tangent_velocity
+
+from conftest import ROBOTS
+
+A0, B0, C0, G = 0.8, 0.2, 0.4, 9.8
+
+
+def paper_controller(robust=True):
+    s = load_scenario(ROBOTS / "two_link" / "paper.toml")
+    ref = TaskReference(
+        CosineReference(np.array([-np.pi / 2]), np.array([0.9]), 1.26),
+        ForceProfile(np.array([10.0])),
+    )
+    gains = gains_from_paper(1.0, 5.0, 20.0, p=1)
+    rt = RobustTerm(11.0, 0.1, BoundaryLayer("constant")) if robust else None
+    c = MnifController(s.dynamics, ref, gains, 20.0, rt, 1000.0)
+    c.reset(s.q0)
+    return s, c
+
+
+def test_paper_arm_torque_equals_section_iv_closed_form():
+    """τ on the paper's arm from eqs. (20), (25), (36), (53), (62) written out by hand."""
+    _, c = paper_controller()
+    q10 = np.pi / 2  # Ω(x2) for r = √2
+    rng = np.random.default_rng(0)
+    integral = 0.0
+    for k in range(20):
+        t = 0.37 * k
+        x2 = -np.pi / 2 + 0.9 * (1 - np.cos(1.26 * t)) + 0.05 * rng.normal()
+        xd2 = 0.9 * 1.26 * np.sin(1.26 * t) + 0.1 * rng.normal()
+        q = np.array([x2, q10])
+        v = np.array([xd2, 0.0])
+        lam = 10.0 + rng.normal()
+        tau = c.step(t, q, v, np.array([lam])).tau
+        # the paper's closed forms (Section V) with (a, b, c) = nominal
+        x2d = -np.pi / 2 + 0.9 * (1 - np.cos(1.26 * t))
+        xd2d = 0.9 * 1.26 * np.sin(1.26 * t)
+        xdd2d = 0.9 * 1.26**2 * np.cos(1.26 * t)
+        xt, xtd = x2 - x2d, xd2 - xd2d
+        M2 = A0 + B0 + 2 * C0 * np.cos(q10)
+        G2 = A0 * G * np.cos(x2) + C0 * G * np.cos(q10 + x2)
+        r = 1.0 * xtd + 5.0 * xt
+        tau21 = -20.0 * r
+        mu = 11.0 * abs(r)
+        tau22 = -11.0 * np.sign(r) if mu > 0.1 else -11.0 * (11.0 * r) / 0.1
+        u2 = M2 * (xdd2d - 5.0 * xtd) + 0.0 * (xd2d - 5.0 * xt) + G2 + (tau21 + tau22)
+        integral += (10.0 - lam) * 1e-3
+        J1 = -np.sin(q10) / np.sqrt(2.0)  # -l1 l2 sin(qe) / r
+        M1 = B0 + C0 * np.cos(q10)
+        C1 = C0 * xd2d * np.sin(q10)  # C1*(x2, ẋ2d)
+        G1d = C0 * G * np.cos(q10 + x2d)  # G1*(x2d)
+        u1 = J1 * (-10.0 - 20.0 * integral) + M1 * xdd2d + C1 * xd2d + G1d
+        np.testing.assert_allclose(tau, [u2, u1], rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.filterwarnings("ignore::constrained_control.control.controller.ChatteringWarning")
+@pytest.mark.parametrize("spec", ["ur5_sphere.toml", "panda_plane.toml", "ur5_line.toml"])
+def test_closed_loop_identities_on_the_nominal_model(spec):
+    """Apply τ to the nominal model's KKT dynamics: M2* ṙ + C2* r = τ21 + τ22 and, on the
+    reference, λ = λd + Kλ ∫λ̃ (eqs. 21, 36-37 with w = 0)."""
+    s = load_scenario(ROBOTS / spec)
+    dyn = s.dynamics
+    p = dyn.n - dyn.m
+    rng = np.random.default_rng(1)
+    part = dyn.ensure_partition(s.q0)
+    x20 = s.q0.take(part.p_idx)
+    ref = TaskReference(
+        CosineReference(x20, 0.2 * rng.normal(size=p), 1.3), ForceProfile(np.full(dyn.m, 7.0))
+    )
+    gains = gains_from_paper(1.5, np.diag(rng.uniform(2, 6, p)), np.diag(rng.uniform(3, 9, p)))
+    rt = RobustTerm(4.0, 0.5, BoundaryLayer("constant"))
+    c = MnifController(dyn, ref, gains, 15.0, rt, 1000.0)
+    c.reset(s.q0)
+    model = s.robot.model
+    for k in range(10):
+        t = 0.21 * k
+        sample = ref.motion.sample(t)
+        q = s.q0.copy()
+        q[part.p_idx] = sample.x + 0.02 * rng.normal(size=p)
+        q = dyn.solve_omega(q).q
+        xd2 = sample.xd + 0.05 * rng.normal(size=p)
+        v = tangent_velocity(dyn, q, xd2)
+        lam = rng.normal(size=dyn.m)
+        out = c.step(t, q, v, lam)
+        terms = dyn.compute(q, v)
+        kkt = solve_kkt(model, q, v, out.tau, terms.constraint.J, terms.constraint.gamma)
+        xdd2 = kkt.qdd.take(part.p_idx)
+        xt, xtd = q.take(part.p_idx) - sample.x, xd2 - sample.xd
+        r = gains.alpha * xtd + gains.T12 @ xt
+        rdot = gains.alpha * (xdd2 - sample.xdd) + gains.T12 @ xtd
+        tau21 = -gains.Rinv @ r
+        tau22 = rt(t, r)
+        resid = terms.M2 @ rdot + terms.C2 @ r - (tau21 + tau22)
+        assert np.max(np.abs(resid)) <= 1e-9 * (1 + np.max(np.abs(out.tau)))
+    # on the reference exactly (zero error), the force equation gives λ = λd + Kλ I
+    t = 0.5
+    sample = ref.motion.sample(t)
+    q = s.q0.copy()
+    q[part.p_idx] = sample.x
+    q = dyn.solve_omega(q).q
+    v = tangent_velocity(dyn, q, sample.xd)
+    before = c.force.integral.copy()
+    lam_meas = np.full(dyn.m, 3.0)
+    out = c.step(t, q, v, lam_meas)
+    integral = before + (out.lam_d - lam_meas) * c.dt
+    terms = dyn.compute(q, v)
+    kkt = solve_kkt(model, q, v, out.tau, terms.constraint.J, terms.constraint.gamma)
+    np.testing.assert_allclose(kkt.lam, out.lam_d + 15.0 * integral, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(kkt.qdd.take(part.p_idx), sample.xdd, atol=1e-8)
+
+
+def test_computed_torque_baseline_closed_loop():
+    """On the nominal model: ẍ̃2 + Kd ẋ̃2 + Kp x̃2 = 0 and λ = λd."""
+    s = load_scenario(ROBOTS / "ur5_sphere.toml")
+    dyn = s.dynamics
+    p = dyn.n - dyn.m
+    part = dyn.ensure_partition(s.q0)
+    ref = TaskReference(
+        CosineReference(s.q0.take(part.p_idx), np.full(p, 0.1), 1.0), ForceProfile(np.array([5.0]))
+    )
+    c = ComputedTorqueController(dyn, ref, kp=50.0, kd=12.0)
+    c.reset(s.q0)
+    rng = np.random.default_rng(2)
+    q = s.q0.copy()
+    q[part.p_idx] += 0.03 * rng.normal(size=p)
+    q = dyn.solve_omega(q).q
+    v = tangent_velocity(dyn, q, 0.1 * rng.normal(size=p))
+    t = 0.4
+    out = c.step(t, q, v, np.zeros(1))
+    terms = dyn.compute(q, v)
+    kkt = solve_kkt(s.robot.model, q, v, out.tau, terms.constraint.J, terms.constraint.gamma)
+    sample = ref.motion.sample(t)
+    e = q.take(part.p_idx) - sample.x
+    ed = v.take(part.p_idx) - sample.xd
+    edd = kkt.qdd.take(part.p_idx) - sample.xdd
+    np.testing.assert_allclose(edd + 12.0 * ed + 50.0 * e, 0.0, atol=1e-9)
+    # on the reference the force feed-forward is exact
+    q2 = s.q0.copy()
+    q2[part.p_idx] = sample.x
+    q2 = dyn.solve_omega(q2).q
+    v2 = tangent_velocity(dyn, q2, sample.xd)
+    out = c.step(t, q2, v2, np.zeros(1))
+    terms = dyn.compute(q2, v2)
+    kkt = solve_kkt(s.robot.model, q2, v2, out.tau, terms.constraint.J, terms.constraint.gamma)
+    np.testing.assert_allclose(kkt.lam, [5.0], atol=1e-8)
+
+
+def test_chattering_is_predicted_only_below_the_sampled_limit():
+    """φ = e^(−t), ε = 0.1, ρ = 11, Δt = 1 ms, M2* = 1: chatter from t = ln(0.1 / 0.0605)."""
+    from constrained_control.control.controller import ChatteringWarning
+
+    s = load_scenario(ROBOTS / "two_link" / "paper.toml")
+    ref = TaskReference(
+        CosineReference(np.array([-np.pi / 2]), np.array([0.0]), 1.0), ForceProfile(np.zeros(1))
+    )
+    gains = gains_from_paper(1.0, 5.0, 20.0, p=1)
+    c = MnifController(
+        s.dynamics, ref, gains, 20.0, RobustTerm(11.0, 0.1, BoundaryLayer("exponential")), 1000.0
+    )
+    c.reset(s.q0)
+    expected = np.log(0.1 / (11.0**2 * 1e-3 / 2.0))
+    with pytest.warns(ChatteringWarning, match="chatter"):
+        for k in range(1000):
+            c.step(k * 1e-3, s.q0, np.zeros(2), np.zeros(1))
+    assert c.chattering_time == pytest.approx(expected, abs=1.1e-3)
+    quiet = MnifController(
+        s.dynamics, ref, gains, 20.0, RobustTerm(11.0, 0.1, BoundaryLayer("constant")), 1000.0
+    )
+    quiet.reset(s.q0)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ChatteringWarning)
+        for k in range(1000):
+            quiet.step(k * 1e-3, s.q0, np.zeros(2), np.zeros(1))
+    assert quiet.chattering_time is None
+
+
+@pytest.mark.parametrize("spec", ["ur5_sphere.toml", "panda_plane.toml"])
+def test_online_rho_bounds_the_true_uncertainty(spec):
+    """‖w‖ = α‖T2ᵀ(p − (τ_true − τ_nominal))‖ ≤ ρ at random states and accelerations."""
+    exp = load_experiment(ROBOTS / spec)
+    bound = exp.controller.rho_bound
+    assert isinstance(bound, RegressorBound)
+    nominal, true = exp.scenario.robot.model, exp.plant.robot.model
+    dn, dt_ = nominal.createData(), true.createData()
+    dyn = exp.controller.dynamics
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(50):
+        q = dyn.solve_omega(exp.scenario.q0 + 0.1 * rng.normal(size=dyn.n)).q
+        v = tangent_velocity(dyn, q, rng.normal(size=dyn.n - dyn.m))
+        a = rng.normal(size=dyn.n) * 3
+        terms = dyn.compute(q, v)
+        rho = bound.compute(nominal, dn, q, v, a, terms.T2)
+        mismatch = pin.rnea(true, dt_, q, v, a) - pin.rnea(nominal, dn, q, v, a)
+        p = exp.plant.disturbance.torque(rng.uniform(0, 5))
+        w = exp.controller.gains.alpha * (terms.T2.T @ (p - mismatch))
+        worst = max(worst, float(np.linalg.norm(w)) / rho)
+    print(spec, "max |w| / rho", worst)
+    assert 0.05 < worst <= 1.0  # a real, not vacuous, bound
