@@ -1,4 +1,5 @@
-"""Smoke test of benchmarks/bench_dynamics.py: it runs and prints its summary line.
+"""Smoke tests of benchmarks/bench_dynamics.py and bench_control.py: they run and print
+their summary lines.
 
 No timing is asserted: machines are noisy.
 """
@@ -14,6 +15,11 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_dynamics.py"
 LAST_LINE = re.compile(
     r"^reduced terms / floor: two_link \d+\.\d\d, ur5 \d+\.\d\d, panda \d+\.\d\d$"
 )
+BENCH_CONTROL = BENCH.with_name("bench_control.py")
+CONTROL_LAST_LINE = re.compile(
+    r"^controller step / floor: two_link \d+\.\d\d, ur5 \d+\.\d\d, panda \d+\.\d\d$"
+)
+CONTROL_SIM_LINE = re.compile(r"^paper scenario: \d+(\.\d+)? simulated s per wall s$")
 
 
 def test_bench_dynamics_quick(tmp_path: Path) -> None:
@@ -29,3 +35,19 @@ def test_bench_dynamics_quick(tmp_path: Path) -> None:
     lines = proc.stdout.strip().splitlines()
     assert lines, f"no output; stderr:\n{proc.stderr}"
     assert LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
+
+
+def test_bench_control_quick(tmp_path: Path) -> None:
+    # From an unrelated folder, as above: robots/ is found from the script's own location.
+    proc = subprocess.run(
+        [sys.executable, str(BENCH_CONTROL), "--quick"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) >= 2, f"too little output:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    assert CONTROL_LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
+    assert CONTROL_SIM_LINE.match(lines[-2]), f"unexpected second-to-last line: {lines[-2]!r}"

@@ -345,12 +345,6 @@ def test_noise_is_deterministic_per_seed() -> None:
     assert not np.array_equal(a["tau"], c["tau"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="simulate() does not re-seed MeasurementNoise: its generator is created once in "
-    "MeasurementNoise.__post_init__ (simulation/plant.py), so a second Experiment.run() draws "
-    "different noise from the same seed",
-)
 def test_rerunning_an_experiment_reproduces_its_log() -> None:
     exp = build_experiment(scenario_from(noisy_constant_layer(), CONSTANT), duration=0.3, seed=3)
     a, b = exp.run(), exp.run()

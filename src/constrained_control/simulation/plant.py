@@ -132,6 +132,10 @@ class MeasurementNoise:
                 raise InvalidDisturbance(f"noise {what} must be a standard deviation >= 0, got {x}")
         self._rng = np.random.default_rng(self.seed)
 
+    def reset(self) -> None:
+        """Restart the noise sequence from its seed (a re-run draws the same noise)."""
+        self._rng = np.random.default_rng(self.seed)
+
     @property
     def active(self) -> bool:
         """Whether any noise is added."""

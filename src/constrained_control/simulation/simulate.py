@@ -168,6 +168,8 @@ def simulate(
     nv = plant.robot.nv
     q, v = plant.project(np.asarray(q0, float), np.zeros(nv) if v0 is None else np.asarray(v0))
     controller.reset(q)
+    if noise is not None:
+        noise.reset()
     part = controller.dynamics.partition
     p_idx = part.p_idx
     steps = settings.steps
