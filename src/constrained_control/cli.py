@@ -54,29 +54,94 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         f"{exp.settings.duration:g} s at {exp.settings.rate:g} Hz -> {out_dir}",
         file=sys.stderr,
     )
-    bar = _progress_bar(exp.settings.steps, enabled=not args.quiet)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ChatteringWarning)
-        result = exp.run(progress=bar)
-    bar(None, None)
-    for w in caught:
-        if issubclass(w.category, ChatteringWarning):
-            print(f"warning: {w.message}", file=sys.stderr)
-    metrics = write_run(
-        out_dir,
-        result,
-        joint_names=robot.joint_names,
-        position_names=part.position_names,
-        plant_urdf=exp.plant_urdf,
-        description=exp.description,
-        title=exp.scenario.spec.name if exp.scenario.spec and exp.scenario.spec.name else "",
-    )
+    server = None
+    on_tick = None
+    scene = exp.scene()
+    if args.live:
+        from .viz.live import LiveView
+        from .viz.server import LoopbackServer, handle_termination
+
+        handle_termination()  # SIGTERM ends the run like Ctrl-C: results kept, server stopped
+        server = LoopbackServer()
+        print(f"live viewer: {server.web_url}", file=sys.stderr, flush=True)
+        vis = server.visualizer()
+        scene.draw(vis)
+        on_tick = LiveView(scene, vis, speed=args.speed)
+    try:
+        bar = _progress_bar(exp.settings.steps, enabled=not (args.quiet or args.live))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ChatteringWarning)
+            result = exp.run(progress=bar, on_tick=on_tick)
+        bar(None, None)
+        for w in caught:
+            if issubclass(w.category, ChatteringWarning):
+                print(f"warning: {w.message}", file=sys.stderr)
+        metrics = write_run(
+            out_dir,
+            result,
+            joint_names=robot.joint_names,
+            position_names=part.position_names,
+            plant_urdf=exp.plant_urdf,
+            description=exp.description,
+            title=exp.scenario.spec.name if exp.scenario.spec and exp.scenario.spec.name else "",
+        )
+        from .viz.replay import write_replay_html
+
+        write_replay_html(out_dir / "replay.html", scene, result.log)
+    finally:
+        if server is not None:
+            server.close()
     print(_metrics_table(metrics))
-    print(f"wrote {out_dir}/: metrics.json, log.npz, plant.urdf, fig*.png")
+    print(f"wrote {out_dir}/: metrics.json, log.npz, plant.urdf, replay.html, fig*.png")
     if not result.ok:
+        code = 130 if result.status == "interrupted" else 2
+        if code == 130:
+            print(f"error: {result.reason}; results so far are in {out_dir}/", file=sys.stderr)
+            return code
         raise RunFailed(
             f"run {result.status}: {result.reason} (everything up to then is in {out_dir}/)"
         )
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    import json
+    import time
+
+    import numpy as np
+
+    from .experiment import load_experiment
+    from .viz.replay import build_animation
+    from .viz.server import LoopbackServer, handle_termination
+
+    run = Path(args.dir)
+    try:
+        metrics = json.loads((run / "metrics.json").read_text())
+        log = dict(np.load(run / "log.npz"))
+    except (OSError, ValueError) as exc:
+        raise RunFailed(
+            f"{run}: not a finished run ({exc}); give a folder written by 'simulate'"
+        ) from exc
+    spec = metrics.get("run", {}).get("spec")
+    if not spec or not Path(spec).is_file():
+        raise RunFailed(f"{run}: its spec {spec!r} is gone; it is needed to draw the scene")
+    exp = load_experiment(spec, duration=float(log["t"][-1]) if log["t"].size else None)
+    scene = exp.scene()
+    handle_termination()
+    with LoopbackServer() as server:
+        print(f"replay viewer: {server.web_url}", file=sys.stderr, flush=True)
+        vis = server.visualizer()
+        scene.draw(vis)
+        vis.set_animation(build_animation(scene, vis, log), play=True, repetitions=1)
+        try:
+            if args.seconds is not None:
+                time.sleep(args.seconds)
+            else:
+                print("press Ctrl-C to stop", file=sys.stderr, flush=True)
+                while True:
+                    time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
     return 0
 
 
@@ -150,7 +215,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="override [simulation] duration [s]")
     p.add_argument("--seed", type=int, help="override the plant and noise seeds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--live", action="store_true", help="render the run live in meshcat (127.0.0.1 only)"
+    )
+    p.add_argument(
+        "--speed", type=float, default=1.0, help="live: simulated seconds per wall second"
+    )
     p.set_defaults(func=_cmd_simulate)
+    p = sub.add_parser("replay", help="open a finished run in the live meshcat viewer")
+    p.add_argument("dir", help="a folder written by simulate")
+    p.add_argument(
+        "--seconds", type=float, help="serve this long, then exit (default: until Ctrl-C)"
+    )
+    p.set_defaults(func=_cmd_replay)
     return parser
 
 

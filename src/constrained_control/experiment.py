@@ -61,7 +61,7 @@ class Experiment:
     noise: MeasurementNoise | None
     description: dict[str, Any]
 
-    def run(self, progress: Any = None) -> SimulationResult:
+    def run(self, progress: Any = None, on_tick: Any = None) -> SimulationResult:
         """Simulate from the scenario's start configuration, at rest."""
         return simulate(
             self.plant,
@@ -71,6 +71,20 @@ class Experiment:
             self.settings,
             self.noise,
             progress=progress,
+            on_tick=on_tick,
+        )
+
+    def scene(self) -> Any:
+        """The meshcat :class:`~constrained_control.viz.scene.TaskScene` of this task."""
+        from .viz.scene import TaskScene
+
+        return TaskScene(
+            self.scenario.robot,
+            self.scenario.dynamics,
+            self.scenario.constraint.constraints,
+            self.scenario.q0,
+            self.reference,
+            self.settings.duration,
         )
 
 
@@ -373,6 +387,7 @@ def build_experiment(
         MeasurementNoise(ns.q, ns.v, ns.lam, seed=sim_seed) if (ns.q or ns.v or ns.lam) else None
     )
     description.update(
+        spec=str(Path(scenario.path).resolve()) if scenario.path else None,
         duration=settings.duration,
         rate=settings.rate,
         integrator=settings.integrator,

@@ -146,6 +146,7 @@ def simulate(
     settings: SimulationSettings | None = None,
     noise: MeasurementNoise | None = None,
     progress: Callable[[int, int], None] | None = None,
+    on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> SimulationResult:
     """Run the sampled closed loop from (q0, v0).
 
@@ -159,6 +160,7 @@ def simulate(
         settings: :class:`SimulationSettings`.
         noise: Measurement noise, or None.
         progress: Called as ``progress(k, steps)`` every 100 ticks.
+        on_tick: Called as ``on_tick(t, q, lam, lam_d)`` at every tick (the live viewer).
 
     Returns:
         The :class:`SimulationResult` (never raises for a failing run: it reports it).
@@ -205,6 +207,8 @@ def simulate(
             A["rho"][row] = out.rho
             A["width"][row] = out.width
             log.k += 1
+            if on_tick is not None:
+                on_tick(t, q, lam, out.lam_d)
             err = float(np.max(np.abs(x2 - out.x2d)))
             tmax = float(np.max(np.abs(tau)))
             if not (math.isfinite(err) and math.isfinite(tmax)):

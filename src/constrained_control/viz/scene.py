@@ -1,0 +1,397 @@
+r"""The meshcat scene of a constrained task: robot, constraint geometry, paths, force arrows.
+
+Everything drawn is computed here as plain data first (:class:`Drawn`: a meshcat geometry,
+a material, a 4×4 transform and sample points of the drawn shape in world coordinates), so
+the geometry can be checked without a browser: the sample points of each constraint's
+drawing satisfy Φ = 0, and the force arrow is the contact force
+
+.. math:: f = \sum_i \lambda_i\, n_i = N^\top \lambda,\qquad J^\top\lambda = J_p^\top f,
+
+with n_i the unit normal of row i at the frame (a row of :math:`N = \nabla h^\top`), i.e. the
+force Jᵀλ seen at the frame. Paths live under ``/task``, the robot under ``/robot``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import meshcat.geometry as g
+import meshcat.transformations as tf
+import numpy as np
+import pinocchio as pin
+
+from ..constraint import Circle, Cylinder, FrameConstraint, Line, Plane, Point, Sphere
+from ..reduced import ReducedDynamics
+from ..robot import Robot
+from ..trajectory import TaskReference
+
+SURFACE_COLOR = 0x3C8DDB
+DESIRED_COLOR = 0x2CA02C
+ACTUAL_COLOR = 0xD62728
+FORCE_COLOR = 0xFF7F0E
+
+
+@dataclass
+class Drawn:
+    """One drawn object.
+
+    Attributes:
+        path: meshcat path (under ``/task``).
+        geometry: A meshcat geometry or object (``g.Line`` ...).
+        material: Its material (None for objects that carry one).
+        transform: 4×4 placement in world.
+        samples: Points of the drawn shape in world coordinates (k, 3) [m].
+    """
+
+    path: str
+    geometry: Any
+    material: Any
+    transform: np.ndarray
+    samples: np.ndarray
+
+
+def _rotation_y_to(direction: np.ndarray) -> np.ndarray:
+    """A rotation taking the local y axis (meshcat cylinders) to unit ``direction``."""
+    y = np.array([0.0, 1.0, 0.0])
+    d = direction / np.linalg.norm(direction)
+    c = float(y @ d)
+    if c > 1 - 1e-12:
+        return np.eye(3)
+    if c < -1 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    axis = np.cross(y, d)
+    axis /= np.linalg.norm(axis)
+    return tf.rotation_matrix(math.acos(c), axis)[:3, :3]
+
+
+def _rotation_z_to(direction: np.ndarray) -> np.ndarray:
+    """A rotation taking the local z axis to unit ``direction``."""
+    R = _rotation_y_to(direction)
+    # y -> d, so compose with the rotation taking z to y (about x by -90°)
+    Rzy = tf.rotation_matrix(-math.pi / 2, [1, 0, 0])[:3, :3]
+    return R @ Rzy
+
+
+def _homogeneous(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def _perpendicular(a: np.ndarray) -> np.ndarray:
+    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
+    e = np.cross(a, helper)
+    return e / np.linalg.norm(e)
+
+
+def _surface_material(opacity: float = 0.35) -> g.MeshPhongMaterial:
+    return g.MeshPhongMaterial(color=SURFACE_COLOR, opacity=opacity, transparent=True)
+
+
+def _line(points: np.ndarray, color: int, width: float = 3.0, loop: bool = False) -> Any:
+    geom = g.PointsGeometry(np.asarray(points, dtype=np.float32).T)
+    mat = g.LineBasicMaterial(color=color, linewidth=width)
+    return (g.LineLoop if loop else g.Line)(geom, mat)
+
+
+def draw_constraint(
+    index: int, c: FrameConstraint, anchor: np.ndarray, extent: float = 0.6
+) -> list[Drawn]:
+    """Geometry for one constraint, placed where Φ = 0, near the frame's start ``anchor``.
+
+    Args:
+        index: Constraint number (for the path).
+        c: The constraint.
+        anchor: The frame's origin at the start configuration (3,) [m] (centres patches).
+        extent: Size of unbounded shapes (plane patch side, line and cylinder length) [m].
+    """
+    s = c.surface
+    path = f"task/constraints/{index}_{s.kind}"
+    rng = np.random.default_rng(index)
+    if isinstance(s, Plane):
+        n = s.normal
+        centre = anchor - float(n @ (anchor - s.point)) * n  # the anchor's foot on the plane
+        R = _rotation_z_to(n)
+        T = _homogeneous(R, centre)
+        uv = rng.uniform(-extent / 2, extent / 2, size=(40, 2))
+        local = np.column_stack([uv, np.zeros(len(uv))])
+        samples = centre + local @ R.T
+        return [Drawn(path, g.Box([extent, extent, 0.002]), _surface_material(), T, samples)]
+    if isinstance(s, Sphere):
+        T = _homogeneous(np.eye(3), s.center)
+        u = rng.normal(size=(60, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        return [Drawn(path, g.Sphere(s.radius), _surface_material(), T, s.center + s.radius * u)]
+    if isinstance(s, Cylinder):
+        a = s.axis
+        centre = s.center + float(a @ (anchor - s.center)) * a
+        R = _rotation_y_to(a)
+        T = _homogeneous(R, centre)
+        theta = rng.uniform(0, 2 * math.pi, 60)
+        y = rng.uniform(-extent / 2, extent / 2, 60)
+        local = np.column_stack([s.radius * np.cos(theta), y, s.radius * np.sin(theta)])
+        geom = g.Cylinder(extent, s.radius)
+        return [Drawn(path, geom, _surface_material(0.25), T, centre + local @ R.T)]
+    if isinstance(s, Circle):
+        n = s.normal
+        e1 = _perpendicular(n)
+        e2 = np.cross(n, e1)
+        theta = np.linspace(0, 2 * math.pi, 129)[:-1]
+        pts = s.center + s.radius * (np.outer(np.cos(theta), e1) + np.outer(np.sin(theta), e2))
+        return [Drawn(path, _line(pts, SURFACE_COLOR, 4.0, loop=True), None, np.eye(4), pts)]
+    if isinstance(s, Line):
+        d = s.direction
+        foot = s.point + float(d @ (anchor - s.point)) * d
+        ts = np.linspace(-extent / 2, extent / 2, 41)
+        pts = foot + np.outer(ts, d)
+        return [Drawn(path, _line(pts, SURFACE_COLOR, 4.0), None, np.eye(4), pts)]
+    if isinstance(s, Point):
+        T = _homogeneous(np.eye(3), s.point)
+        return [
+            Drawn(
+                path,
+                g.Sphere(0.015),
+                g.MeshPhongMaterial(color=SURFACE_COLOR),
+                T,
+                s.point[None, :],
+            )
+        ]
+    raise TypeError(f"no drawing for {s!r}")
+
+
+def contact_force(normals: np.ndarray, lam: np.ndarray, rows: slice) -> np.ndarray:
+    """The world force on the robot at a frame, Σ λi ni over that frame's rows (3,) [N]."""
+    return normals[rows].T @ lam[rows]
+
+
+def arrow_transforms(
+    origin: np.ndarray, force: np.ndarray, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Transforms of an arrow's unit shaft (a y-cylinder of height 1) and head for ``force``.
+
+    The shaft is scaled along its axis to ``scale·|f|`` metres; a zero force gives a
+    vanishing arrow.
+    """
+    length = scale * float(np.linalg.norm(force))
+    if length < 1e-9:
+        S = np.diag([1e-6, 1e-6, 1e-6, 1.0])
+        T = _homogeneous(np.eye(3), origin) @ S
+        return T, T
+    d = force / np.linalg.norm(force)
+    R = _rotation_y_to(d)
+    shaft = _homogeneous(R, origin + 0.5 * length * d) @ np.diag([1.0, length, 1.0, 1.0])
+    head = _homogeneous(R, origin + (length + 0.025) * d)
+    return shaft, head
+
+
+def _label_png(text: str) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(4, 0.6), dpi=100)
+    fig.patch.set_alpha(0.0)
+    fig.text(0.02, 0.5, text, fontsize=14, va="center", color="#333333")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", transparent=True)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+@dataclass(eq=False)
+class TaskScene:
+    """Draws a task and updates it to a state.
+
+    Args:
+        robot: The robot drawn (the nominal one; its visual geometry).
+        dynamics: Its reduced model (for the desired path Ω(x2d(t))).
+        constraints: The constraints drawn.
+        q0: Start configuration (anchors the drawings and the camera).
+        reference: The task reference (desired path and force), or None.
+        duration: Length of the desired path [s].
+        force_scale: Arrow length per newton [m/N].
+    """
+
+    robot: Robot
+    dynamics: ReducedDynamics
+    constraints: Sequence[FrameConstraint]
+    q0: np.ndarray
+    reference: TaskReference | None = None
+    duration: float = 10.0
+    force_scale: float = 0.02
+    trace: list[np.ndarray] = field(default_factory=list, init=False)
+
+    def __post_init__(self) -> None:
+        self.model = self.robot.model
+        self.data = self.model.createData()
+        self.frame_ids = [self.model.getFrameId(c.frame) for c in self.constraints]
+        self.rows: list[slice] = []
+        row = 0
+        for c in self.constraints:
+            self.rows.append(slice(row, row + c.rows))
+            row += c.rows
+        self._pin_viz: Any = None
+
+    # ------------------------------------------------------------------ geometry
+    def frame_positions(self, q: np.ndarray) -> np.ndarray:
+        """Origins of the constrained frames at q (k, 3) [m]."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return np.array(
+            [pin.updateFramePlacement(self.model, self.data, f).translation for f in self.frame_ids]
+        )
+
+    def constraint_drawings(self) -> list[Drawn]:
+        """The constraint geometry (see :func:`draw_constraint`)."""
+        anchors = self.frame_positions(self.q0)
+        out: list[Drawn] = []
+        for i, c in enumerate(self.constraints):
+            out.extend(draw_constraint(i, c, anchors[i]))
+        return out
+
+    def desired_path(self, samples: int = 200) -> np.ndarray:
+        """The constrained frames' path along Ω(x2d(t)) (samples, k, 3) [m]."""
+        if self.reference is None:
+            return self.frame_positions(self.q0)[None]
+        dyn = self.dynamics
+        part = dyn.ensure_partition(self.q0)
+        q = self.q0.copy()
+        pts = []
+        for t in np.linspace(0.0, self.duration, samples):
+            q[part.p_idx] = self.reference.motion.sample(float(t)).x
+            q = dyn.solve_omega(q).q
+            pts.append(self.frame_positions(q))
+        return np.array(pts)
+
+    def forces(self, q: np.ndarray, lam: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(origin, force) per constrained frame for multipliers λ (m,) at q."""
+        terms = self.dynamics.constraint.compute_all(q)
+        return [
+            (terms.positions[k], contact_force(terms.normals, lam, self.rows[k]))
+            for k in range(len(self.constraints))
+        ]
+
+    def camera(self) -> tuple[np.ndarray, np.ndarray]:
+        """(target, camera position) framing the task [m]."""
+        pts = np.vstack([self.frame_positions(self.q0), self.robot_points()])
+        target = pts.mean(axis=0)
+        radius = max(float(np.max(np.linalg.norm(pts - target, axis=1))), 0.3)
+        eye = target + radius * np.array([0.9, -2.6, 0.9])
+        return target, eye
+
+    def robot_points(self) -> np.ndarray:
+        """Joint origins at q0 (for framing)."""
+        pin.forwardKinematics(self.model, self.data, self.q0)
+        return np.array([M.translation for M in self.data.oMi])
+
+    # ------------------------------------------------------------------ drawing
+    def draw(self, vis: Any) -> None:
+        """Draw everything static (robot at q0, constraints, desired path, arrows, camera)."""
+        from pinocchio.visualize import MeshcatVisualizer
+
+        viz = MeshcatVisualizer(
+            self.model, self.robot.collision_model, self.robot.visual_model
+        )
+        viz.initViewer(viewer=vis, loadModel=False)
+        viz.loadViewerModel(rootNodeName="robot")
+        viz.displayCollisions(False)
+        self._pin_viz = viz
+        for d in self.constraint_drawings():
+            if d.material is None:
+                vis[d.path].set_object(d.geometry)
+            else:
+                vis[d.path].set_object(d.geometry, d.material)
+            vis[d.path].set_transform(d.transform)
+        path = self.desired_path()
+        for k in range(path.shape[1]):
+            vis[f"task/desired_path/{k}"].set_object(_line(path[:, k], DESIRED_COLOR, 3.0))
+        shaft = g.Cylinder(1.0, 0.01)
+        head = g.Cylinder(0.05, radiusTop=0.0, radiusBottom=0.025)
+        for k in range(len(self.constraints)):
+            for name, opacity in (("force", 1.0), ("force_desired", 0.35)):
+                mat = g.MeshPhongMaterial(color=FORCE_COLOR, opacity=opacity, transparent=True)
+                vis[f"task/{name}/{k}/shaft"].set_object(shaft, mat)
+                vis[f"task/{name}/{k}/head"].set_object(head, mat)
+        self._draw_label(vis)
+        target, eye = self.camera()
+        set_camera(vis, target, eye)
+        self.show(vis, self.q0, None, None)
+
+    def _draw_label(self, vis: Any) -> None:
+        text = (
+            f"contact force (orange: measured, faint: desired), {1 / self.force_scale:.0f} N/m;"
+            " green: desired path, red: actual"
+        )
+        try:
+            tex = g.ImageTexture(image=g.PngImage(_label_png(text)))
+            mat = g.MeshBasicMaterial(map=tex, transparent=True)
+        except Exception:  # pragma: no cover - labels are decoration
+            return
+        target, eye = self.camera()
+        vis["task/label"].set_object(g.Box([0.8, 0.12, 0.001]), mat)
+        view = target - eye
+        R = _rotation_z_to(-view / np.linalg.norm(view))
+        up = target + np.array([0.0, 0.0, 0.45 * np.linalg.norm(view) / 3.0])
+        vis["task/label"].set_transform(_homogeneous(R, up))
+
+    def robot_transforms(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """meshcat path → 4×4 transform of every visual of the robot at q."""
+        from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
+
+        viz = self._pin_viz
+        if viz is None:
+            raise RuntimeError("draw() the scene first")
+        pin.forwardKinematics(self.model, viz.data, q)
+        pin.updateGeometryPlacements(self.model, viz.data, viz.visual_model, viz.visual_data)
+        out = {}
+        for obj in viz.visual_model.geometryObjects:
+            name = viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)
+            M = viz.visual_data.oMg[viz.visual_model.getGeometryId(obj.name)]
+            out[name] = applyScalingOnHomegeneousTransform(M.homogeneous, obj.meshScale)
+        return out
+
+    def state_transforms(
+        self, q: np.ndarray, lam: np.ndarray | None, lam_d: np.ndarray | None
+    ) -> dict[str, np.ndarray]:
+        """Every moving object's transform at a state (robot visuals, force arrows)."""
+        out = self.robot_transforms(q)
+        for name, value in (("force", lam), ("force_desired", lam_d)):
+            if value is None:
+                value = np.zeros(sum(c.rows for c in self.constraints))
+            for k, (origin, f) in enumerate(self.forces(q, np.asarray(value, dtype=float))):
+                shaft, head = arrow_transforms(origin, f, self.force_scale)
+                out[f"task/{name}/{k}/shaft"] = shaft
+                out[f"task/{name}/{k}/head"] = head
+        return out
+
+    def show(self, vis: Any, q: np.ndarray, lam: np.ndarray | None, lam_d: np.ndarray | None) -> None:
+        """Move the robot and the arrows to a state."""
+        for path, T in self.state_transforms(q, lam, lam_d).items():
+            vis[path].set_transform(T)
+
+    def extend_trace(self, vis: Any, q: np.ndarray) -> None:
+        """Append the frames' current origins to the actual trace and redraw it."""
+        self.trace.append(self.frame_positions(q))
+        if len(self.trace) >= 2:
+            pts = np.array(self.trace)
+            for k in range(pts.shape[1]):
+                vis[f"task/actual_path/{k}"].set_object(_line(pts[:, k], ACTUAL_COLOR, 3.0))
+
+
+def set_camera(vis: Any, target: np.ndarray, eye: np.ndarray) -> None:
+    """Point meshcat's default camera from ``eye`` at ``target`` (world, z up).
+
+    (Pinocchio's camera helpers call ``set_cam_pos``, which meshcat 0.3.2 lacks.) meshcat's
+    camera node is y-up inside ``/Cameras/default/rotated``; its ``position`` is relative to
+    the ``/Cameras/default`` origin, which we put at the target.
+    """
+    vis["/Cameras/default"].set_transform(tf.translation_matrix(target))
+    rel = eye - target
+    vis["/Cameras/default/rotated/<object>"].set_property(
+        "position", [float(rel[0]), float(rel[2]), float(-rel[1])]
+    )

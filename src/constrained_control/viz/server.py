@@ -1,0 +1,146 @@
+"""A meshcat server that listens on 127.0.0.1 only, and never outlives its parent.
+
+meshcat 0.3.2's server binds its web server to every interface (``app.listen(port)`` with no
+address). :func:`main` runs the same server with the HTTP listener bound to loopback (ZeroMQ is
+already bound to 127.0.0.1) and a watchdog that exits when the parent process is gone.
+:class:`LoopbackServer` starts it as a child process and stops it on ``close()``, on SIGTERM
+or SIGINT of the parent (the handlers are installed by :func:`handle_termination`), and at exit.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from types import FrameType
+from typing import Any
+
+from ..errors import ConstrainedControlError
+
+LOOPBACK = "127.0.0.1"
+
+
+class ViewerError(ConstrainedControlError):
+    """The meshcat server could not be started or reached."""
+
+
+class LoopbackServer:
+    """A meshcat server child process bound to 127.0.0.1.
+
+    Attributes:
+        zmq_url: Where ``meshcat.Visualizer(zmq_url=...)`` connects.
+        web_url: The page to open in a browser.
+        process: The child process.
+    """
+
+    def __init__(self, timeout: float = 20.0) -> None:
+        args = [sys.executable, "-u", "-m", "constrained_control.viz.server", str(os.getpid())]
+        self.process = subprocess.Popen(
+            args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        self.zmq_url = ""
+        self.web_url = ""
+        deadline = time.monotonic() + timeout
+        assert self.process.stdout is not None
+        while not (self.zmq_url and self.web_url):
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                err = self.process.stderr.read() if self.process.stderr else ""
+                self.close()
+                raise ViewerError(
+                    f"the meshcat server did not start ({err.strip()[-200:] or 'timeout'}); "
+                    "check that meshcat and pyzmq are installed"
+                )
+            line = self.process.stdout.readline().strip()
+            if line.startswith("zmq_url="):
+                self.zmq_url = line.split("=", 1)[1]
+            elif line.startswith("web_url="):
+                self.web_url = line.split("=", 1)[1]
+        atexit.register(self.close)
+
+    @property
+    def port(self) -> int:
+        """The HTTP port."""
+        m = re.search(r":(\d+)/", self.web_url)
+        return int(m.group(1)) if m else 0
+
+    def visualizer(self) -> Any:
+        """A ``meshcat.Visualizer`` connected to this server."""
+        import meshcat
+
+        return meshcat.Visualizer(zmq_url=self.zmq_url)
+
+    def close(self) -> None:
+        """Stop the server (SIGTERM, then SIGKILL after 3 s) and reap it."""
+        proc = self.process
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=3)
+        for stream in (proc.stdout, proc.stderr):
+            if stream is not None:
+                stream.close()
+
+    def __enter__(self) -> LoopbackServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def handle_termination() -> None:
+    """Turn SIGTERM into KeyboardInterrupt, so ``finally`` blocks stop the server and keep
+    the results (Ctrl-C already raises KeyboardInterrupt)."""
+
+    def raise_interrupt(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, raise_interrupt)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run meshcat's server bound to 127.0.0.1; exit when the parent PID is gone."""
+    import tornado.ioloop
+    from meshcat.servers import zmqserver
+
+    args = sys.argv[1:] if argv is None else argv
+    parent = int(args[0]) if args else os.getppid()
+
+    class LoopbackBridge(zmqserver.ZMQWebSocketBridge):  # type: ignore[misc]
+        def make_app(self) -> Any:
+            app = super().make_app()
+            listen = app.listen
+
+            def listen_loopback(port: int, **kwargs: Any) -> Any:
+                kwargs["address"] = LOOPBACK
+                return listen(port, **kwargs)
+
+            app.listen = listen_loopback
+            return app
+
+    bridge = LoopbackBridge(host=LOOPBACK)
+    print(f"zmq_url={bridge.zmq_url}", flush=True)
+    print(f"web_url={bridge.web_url}", flush=True)
+
+    def watchdog() -> None:
+        try:
+            os.kill(parent, 0)
+        except OSError:
+            tornado.ioloop.IOLoop.current().stop()
+
+    tornado.ioloop.PeriodicCallback(watchdog, 500).start()
+    signal.signal(signal.SIGTERM, lambda *a: tornado.ioloop.IOLoop.current().stop())
+    try:
+        bridge.run()
+    except KeyboardInterrupt:
+        pass
+
+
+if __name__ == "__main__":
+    main()
