@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup browser demo test lint bench clean
 
 setup: $(STAMP)
 
@@ -19,8 +19,18 @@ demo: setup
 	$(BIN)/constrained-control inspect robots/two_link/paper.toml
 	$(BIN)/constrained-control simulate robots/two_link/paper.toml --out runs/paper
 
-test: setup
-	$(BIN)/python -m pytest
+# The browser test renders replay.html in Debian's Chromium (driven by playwright, which
+# downloads no browser of its own).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
+	  else \
+	    echo "the browser test needs Debian chromium: sudo apt-get install chromium" >&2; exit 1; \
+	  fi; }
+
+test: setup browser
+	$(BIN)/python -m pytest tests --nbmake notebooks
 
 lint: setup
 	$(BIN)/ruff check .
@@ -29,6 +39,7 @@ lint: setup
 
 bench: setup
 	$(BIN)/python benchmarks/bench_dynamics.py
+	$(BIN)/python benchmarks/bench_control.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -33,7 +33,9 @@ def build_animation(scene: TaskScene, vis: Any, log: dict[str, np.ndarray], fps:
     anim = ma.Animation(default_framerate=fps)
     for i, k in enumerate(rows):
         with anim.at_frame(vis, i) as frame:
-            for path, T in scene.state_transforms(log["q"][k], log["lam"][k], log["lam_d"][k]).items():
+            for path, T in scene.state_transforms(
+                log["q"][k], log["lam"][k], log["lam_d"][k]
+            ).items():
                 # meshcat's animation tracks carry position, quaternion and scale separately
                 scale = np.linalg.norm(T[:3, :3], axis=0)
                 R = np.eye(4)

@@ -294,9 +294,7 @@ class TaskScene:
         """Draw everything static (robot at q0, constraints, desired path, arrows, camera)."""
         from pinocchio.visualize import MeshcatVisualizer
 
-        viz = MeshcatVisualizer(
-            self.model, self.robot.collision_model, self.robot.visual_model
-        )
+        viz = MeshcatVisualizer(self.model, self.robot.collision_model, self.robot.visual_model)
         viz.initViewer(viewer=vis, loadModel=False)
         viz.loadViewerModel(rootNodeName="robot")
         viz.displayCollisions(False)
@@ -369,7 +367,9 @@ class TaskScene:
                 out[f"task/{name}/{k}/head"] = head
         return out
 
-    def show(self, vis: Any, q: np.ndarray, lam: np.ndarray | None, lam_d: np.ndarray | None) -> None:
+    def show(
+        self, vis: Any, q: np.ndarray, lam: np.ndarray | None, lam_d: np.ndarray | None
+    ) -> None:
         """Move the robot and the arrows to a state."""
         for path, T in self.state_transforms(q, lam, lam_d).items():
             vis[path].set_transform(T)

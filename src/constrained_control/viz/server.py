@@ -10,6 +10,7 @@ or SIGINT of the parent (the handlers are installed by :func:`handle_termination
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import re
 import signal
@@ -112,7 +113,7 @@ def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
     parent = int(args[0]) if args else os.getppid()
 
-    class LoopbackBridge(zmqserver.ZMQWebSocketBridge):  # type: ignore[misc]
+    class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
         def make_app(self) -> Any:
             app = super().make_app()
             listen = app.listen
@@ -136,10 +137,8 @@ def main(argv: list[str] | None = None) -> None:
 
     tornado.ioloop.PeriodicCallback(watchdog, 500).start()
     signal.signal(signal.SIGTERM, lambda *a: tornado.ioloop.IOLoop.current().stop())
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         bridge.run()
-    except KeyboardInterrupt:
-        pass
 
 
 if __name__ == "__main__":

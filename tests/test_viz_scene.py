@@ -1,0 +1,100 @@
+"""The meshcat scene as data: constraint drawings lie on Φ = 0, force arrows are Jᵀλ."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from constrained_control import ConstraintSet, FrameConstraint, ReducedDynamics, load_robot
+from constrained_control.viz.scene import TaskScene, arrow_transforms
+from constrained_control.viz.static import static_visualizer
+
+from conftest import ARMS, ROBOTS, SURFACE_KINDS, frame_position, make_surface
+
+
+def _scene(kind: str) -> tuple[TaskScene, FrameConstraint]:
+    example, locked, frame, qa = ARMS["ur5"]
+    robot = load_robot(example=example, locked_joints=locked)
+    rng = np.random.default_rng(5)
+    c = FrameConstraint(frame, make_surface(kind, frame_position(robot, frame, qa), rng))
+    cs = ConstraintSet(robot, [c])
+    dyn = ReducedDynamics(robot, cs)
+    return TaskScene(robot, dyn, [c], dyn.project(qa)), c
+
+
+def _local(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    Ti = np.linalg.inv(T)
+    return pts @ Ti[:3, :3].T + Ti[:3, 3]
+
+
+@pytest.mark.parametrize("kind", SURFACE_KINDS)
+def test_constraint_drawing_lies_on_the_manifold(kind):
+    scene, c = _scene(kind)
+    (drawn,) = scene.constraint_drawings()
+    # the sample points of the drawn shape satisfy the constraint ...
+    for p in drawn.samples:
+        h = c.surface.evaluate(p, np.zeros(3)).h
+        assert np.max(np.abs(h)) <= 1e-9, (kind, h)
+    # ... and they are points of the geometry actually sent to meshcat
+    geom = drawn.geometry
+    local = _local(drawn.transform, drawn.samples)
+    if kind == "plane":
+        w, d, _ = geom.lengths
+        assert np.max(np.abs(local[:, 2])) <= 1e-12
+        assert np.all(np.abs(local[:, 0]) <= w / 2) and np.all(np.abs(local[:, 1]) <= d / 2)
+    elif kind in ("sphere", "point"):
+        np.testing.assert_allclose(
+            np.linalg.norm(local, axis=1), geom.radius if kind == "sphere" else 0.0, atol=1e-12
+        )
+    elif kind == "cylinder":
+        np.testing.assert_allclose(np.hypot(local[:, 0], local[:, 2]), geom.radiusTop, atol=1e-12)
+        assert np.all(np.abs(local[:, 1]) <= geom.height / 2)
+    else:  # circle, line: polylines whose vertices are the samples
+        vertices = np.asarray(geom.geometry.position, dtype=float).T
+        np.testing.assert_allclose(vertices, drawn.samples, atol=1e-6)
+    # the frame's start position is on (or next to) the drawing: it is centred on the task
+    start = scene.frame_positions(scene.q0)[0]
+    assert np.min(np.linalg.norm(drawn.samples - start, axis=1)) < 0.35
+
+
+def test_force_arrow_is_the_contact_force_at_the_frame():
+    scene, c = _scene("sphere")
+    q = scene.q0
+    lam = np.array([7.5])
+    ((origin, f),) = scene.forces(q, lam)
+    model = scene.model
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    fid = model.getFrameId(c.frame)
+    pin.updateFramePlacements(model, data)
+    Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+    _, J, _ = scene.dynamics.constraint.evaluate(q)
+    np.testing.assert_allclose(Jp.T @ f, J.T @ lam, atol=1e-10)  # the arrow is Jᵀλ at the frame
+    np.testing.assert_allclose(origin, data.oMf[fid].translation, atol=1e-12)
+    assert np.linalg.norm(f) == pytest.approx(7.5)
+    shaft, head = arrow_transforms(origin, f, 0.02)
+    axis = shaft[:3, 1]  # the shaft is a y-cylinder of height 1, scaled along y
+    assert np.linalg.norm(axis) == pytest.approx(0.02 * 7.5)
+    np.testing.assert_allclose(axis / np.linalg.norm(axis), f / 7.5, atol=1e-12)
+    np.testing.assert_allclose(shaft[:3, 3], origin + 0.5 * 0.15 * f / 7.5, atol=1e-12)
+    assert (head[:3, 3] - origin) @ f > 0  # the head is at the tip, pointing along f
+    # zero force: a vanishing arrow
+    shaft0, _ = arrow_transforms(origin, np.zeros(3), 0.02)
+    assert np.max(np.abs(shaft0[:3, :3])) < 1e-5
+
+
+def test_scene_draws_into_a_static_page():
+    from constrained_control.scenario import load_scenario
+
+    s = load_scenario(ROBOTS / "two_link" / "paper.toml")
+    scene = TaskScene(s.robot, s.dynamics, s.constraint.constraints, s.q0)
+    vis = static_visualizer()
+    scene.draw(vis)
+    html = vis.static_html()
+    assert "MeshCat.Viewer" in html and "cc_cmd(" in html
+    assert "fetch(" not in html.split("</script>", 1)[1]  # commands decoded inline, in order
+    assert (
+        "http://" not in html.split("<script>", 2)[2]
+        and "https://" not in html.split("<script>", 2)[2]
+    )
