@@ -32,12 +32,13 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from .._fast import absmax
 from ..reduced import ReducedDynamics, ReducedTerms, invert_small
 from ..trajectory import TaskReference
 from .bounds import RegressorBound
 from .force import ForceLoop
 from .gains import InvalidGains, RiccatiGains
-from .robust import RobustTerm, chattering_limit
+from .robust import RobustTerm
 
 
 class ChatteringWarning(UserWarning):
@@ -99,7 +100,7 @@ class _ForceFeedForward:
         cs = dyn.constraint
         for _ in range(4):
             phi = cs.compute_phi(qd)
-            if float(np.max(np.abs(phi))) <= 1e-11:
+            if absmax(phi) <= 1e-11:
                 break
             _, J = cs.compute_jacobian(qd)
             qd[f] -= invert_small(J.take(f, axis=1)) @ phi
@@ -215,7 +216,7 @@ class MnifController:
         if self._steps % 50 == 0 or not math.isfinite(self._m2_min):
             M2 = terms.M2
             self._m2_min = float(M2[0, 0]) if M2.shape[0] == 1 else float(np.linalg.eigvalsh(M2)[0])
-        limit = chattering_limit(self.gains.alpha, rho, self.dt, self._m2_min)
+        limit = rho * rho * self.dt / (2.0 * self._m2_min)  # chattering_limit, unvalidated
         if width < limit:
             self.chattering_time = t
             warnings.warn(

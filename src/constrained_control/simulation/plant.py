@@ -25,6 +25,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from .._fast import absmax
 from ..constraint import ConstraintSet, FrameConstraint
 from ..errors import ConstrainedControlError
 from ..reduced import ReducedDynamics
@@ -227,7 +228,7 @@ class TruthPlant:
         drift = ct.gamma
         if self._k1:
             drift = drift + self._k1 * Jv + self._k2 * ct.phi
-        tangency = float(np.abs(Jv).max())
+        tangency = absmax(Jv)
         self._last_q, self._last_v = q, v
         self._last_terms = (ct.J, drift, ct.phi, tangency)
         qdd = pin.forwardDynamics(model, data, q, v, self._total(t, tau), ct.J, drift)

@@ -21,6 +21,7 @@ from typing import Any, Literal
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .._fast import absmax
 from ..errors import ConstrainedControlError, InfeasibleConstraint, SingularPartition, StateError
 from .plant import MeasurementNoise, TruthPlant
 
@@ -209,8 +210,8 @@ def simulate(
             log.k += 1
             if on_tick is not None:
                 on_tick(t, q, lam, out.lam_d)
-            err = float(np.max(np.abs(x2 - out.x2d)))
-            tmax = float(np.max(np.abs(tau)))
+            err = absmax(x2 - out.x2d)
+            tmax = absmax(tau)
             if not (math.isfinite(err) and math.isfinite(tmax)):
                 status, reason = "diverged", f"t = {t:.3f} s: non-finite state or torque"
                 break
@@ -240,7 +241,7 @@ def simulate(
                     break
                 q, v = sol.y[:nv, -1].copy(), sol.y[nv:, -1].copy()
             ev = plant.evaluate(t + dt, q, v, tau)
-            drift = float(np.max(np.abs(ev.phi)))
+            drift = absmax(ev.phi)
             A["phi"][row] = ev.phi
             A["drift"][row] = drift
             if project and (drift > settings.projection_tolerance or ev.tangency > 1e-9):
