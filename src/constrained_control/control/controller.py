@@ -95,14 +95,16 @@ class _ForceFeedForward:
         dyn = self.dynamics
         part = t.partition
         f = part.f_idx
+        # first-order guess on the manifold, q1 += ∂Ω/∂q2 (x2d − x2), then Newton (chord-free)
         qd = t.q.copy()
+        dx = x2d - t.x2
         qd[part.p_idx] = x2d
+        qd[f] += t.T2.take(f, axis=0) @ dx
         cs = dyn.constraint
         for _ in range(4):
-            phi = cs.compute_phi(qd)
+            phi, J = cs.compute_jacobian(qd)
             if absmax(phi) <= 1e-11:
                 break
-            _, J = cs.compute_jacobian(qd)
             qd[f] -= invert_small(J.take(f, axis=1)) @ phi
         else:
             qd = dyn.solve_omega(qd).q
