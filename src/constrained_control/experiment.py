@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -273,9 +272,7 @@ def build_experiment(
     where = str(scenario.path or "<dict>")
     robot = scenario.robot
     dyn = scenario.dynamics
-    part = dyn.ensure_partition(scenario.q0)
-    if not part.fixed:
-        dyn.partition = dataclasses.replace(part, fixed=True)
+    dyn.freeze_partition(scenario.q0)
     p = dyn.n - dyn.m
     reference = build_reference(scenario)
     sim = spec.simulation

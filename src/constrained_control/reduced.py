@@ -27,6 +27,7 @@ its q2 rows the identity.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Sequence
@@ -361,6 +362,17 @@ class ReducedDynamics:
             _, J = self.constraint.compute_jacobian(q)
             self.partition = choose_partition(J, self.robot.joint_names_v)
         return self.partition
+
+    def freeze_partition(self, q: np.ndarray) -> Partition:
+        """Choose the partition at q if none is set, and fix it (no automatic re-partition).
+
+        A controller tracking x2d(t) needs x2 to keep its meaning for the whole run.
+        """
+        part = self.ensure_partition(q)
+        if not part.fixed:
+            part = dataclasses.replace(part, fixed=True)
+            self.partition = part
+        return part
 
     def _inverse_J1(self, J: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Return (J1, J1⁻¹, conditioning), re-partitioning or refusing when singular."""

@@ -70,13 +70,6 @@ class _ForceFeedForward:
     """Computes M1* ẍ2d + C1*(x2, ẋ2d) ẋ2d + G1*(x2d) of eq. (20) with few Pinocchio calls."""
 
     dynamics: ReducedDynamics
-    q_desired: np.ndarray = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.q_desired = np.zeros(self.dynamics.n)
-
-    def reset(self, q0: np.ndarray) -> None:
-        self.q_desired = np.array(q0, dtype=float)
 
     def compute(self, t: ReducedTerms, x2d: np.ndarray, xd2d: np.ndarray, xdd2d: np.ndarray):
         dyn = self.dynamics
@@ -108,7 +101,6 @@ class _ForceFeedForward:
             qd[f] -= invert_small(J.take(f, axis=1)) @ phi
         else:
             qd = dyn.solve_omega(qd).q
-        self.q_desired = qd
         G = pin.computeGeneralizedGravity(dyn.robot.model, dyn.data, qd)
         return G.take(f)
 
@@ -170,13 +162,8 @@ class MnifController:
     def reset(self, q0: np.ndarray) -> None:
         """Zero the controller's state and freeze the partition chosen at q0."""
         dyn = self.dynamics
-        part = dyn.ensure_partition(q0)
-        if not part.fixed:
-            from dataclasses import replace
-
-            dyn.partition = replace(part, fixed=True)
+        dyn.freeze_partition(q0)
         self.force.reset()
-        self._ff.reset(q0)
         self.chattering_time = None
         self._steps = 0
 
@@ -262,12 +249,7 @@ class ComputedTorqueController:
     def reset(self, q0: np.ndarray) -> None:
         """Freeze the partition chosen at q0."""
         dyn = self.dynamics
-        part = dyn.ensure_partition(q0)
-        if not part.fixed:
-            from dataclasses import replace
-
-            dyn.partition = replace(part, fixed=True)
-        self._ff.reset(q0)
+        dyn.freeze_partition(q0)
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> ControlStep:
         """Torques for the measured state at time t [s] (λ is not used: feed-forward only)."""
@@ -299,11 +281,7 @@ class OpenLoopController:
     def reset(self, q0: np.ndarray) -> None:
         """Freeze the partition chosen at q0."""
         dyn = self.dynamics
-        part = dyn.ensure_partition(q0)
-        if not part.fixed:
-            from dataclasses import replace
-
-            dyn.partition = replace(part, fixed=True)
+        dyn.freeze_partition(q0)
         self._m = dyn.m
         self._x2 = q0.take(dyn.partition.p_idx) if dyn.partition is not None else q0
 
