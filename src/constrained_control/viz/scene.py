@@ -195,9 +195,9 @@ def _label_png(text: str) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(4, 0.6), dpi=100)
+    fig = plt.figure(figsize=(9.5, 2.0), dpi=100)
     fig.patch.set_alpha(0.0)
-    fig.text(0.02, 0.5, text, fontsize=14, va="center", color="#333333")
+    fig.text(0.02, 0.5, text, fontsize=24, va="center", color="#1a1a1a", linespacing=1.6)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", transparent=True)
     plt.close(fig)
@@ -322,20 +322,25 @@ class TaskScene:
 
     def _draw_label(self, vis: Any) -> None:
         text = (
-            f"contact force (orange: measured, faint: desired), {1 / self.force_scale:.0f} N/m;"
-            " green: desired path, red: actual"
+            f"orange arrow: contact force (faint: desired), {1 / self.force_scale:.0f} N per m\n"
+            "green: desired path    red: actual path"
         )
         try:
             tex = g.ImageTexture(image=g.PngImage(_label_png(text)))
-            mat = g.MeshBasicMaterial(map=tex, transparent=True)
+            mat = g.MeshBasicMaterial(map=tex, transparent=True, side=0)  # front face only
         except Exception:  # pragma: no cover - labels are decoration
             return
         target, eye = self.camera()
-        vis["task/label"].set_object(g.Box([0.8, 0.12, 0.001]), mat)
-        view = target - eye
-        R = _rotation_z_to(-view / np.linalg.norm(view))
-        up = target + np.array([0.0, 0.0, 0.45 * np.linalg.norm(view) / 3.0])
-        vis["task/label"].set_transform(_homogeneous(R, up))
+        vis["task/label"].set_object(g.Box([1.425, 0.3, 0.001]), mat)
+        view = eye - target
+        dist = float(np.linalg.norm(view))
+        z = view / dist  # the label faces the camera, its x to the right, y up
+        x = np.cross([0.0, 0.0, 1.0], z)
+        x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-9 else np.array([1.0, 0.0, 0.0])
+        R = np.column_stack([x, np.cross(z, x), z])
+        # in front of the task (towards the camera, outside translucent surfaces), near the top
+        place = target + 0.3 * view + R @ np.array([0.0, 0.2 * dist, 0.0])
+        vis["task/label"].set_transform(_homogeneous(R, place))
 
     def robot_transforms(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """meshcat path → 4×4 transform of every visual of the robot at q."""
