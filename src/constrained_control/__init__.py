@@ -2,11 +2,16 @@
 
 Pipeline (DESIGN §1): :mod:`~constrained_control.robot` (URDF → Pinocchio model) →
 :mod:`~constrained_control.constraint` (Φ, J, γ) → :mod:`~constrained_control.reduced`
-(partition, Ω, T2, reduced dynamics eqs. 9–10). :func:`load_scenario` builds all of them
-from a TOML spec.
+(partition, Ω, T2, reduced dynamics eqs. 9–10) → :mod:`~constrained_control.control` (the
+paper's controller) → :mod:`~constrained_control.simulation` (the truth plant and the sampled
+loop) → :mod:`~constrained_control.outputs` and :mod:`~constrained_control.viz`.
+:func:`load_scenario` builds the model from a TOML spec, :func:`load_experiment` the whole run.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
 
 __version__ = "0.1.0"
 
@@ -24,22 +29,42 @@ from .constraint import (
 from .errors import (
     ConstrainedControlError,
     FrameNotFound,
+    InconsistentInertia,
     InfeasibleConstraint,
     InvalidConstraint,
+    InvalidDisturbance,
+    InvalidGains,
     InvalidPartition,
+    InvalidSimulation,
+    InvalidTrajectory,
+    InvalidUncertainty,
     JointNotFound,
     RankDeficientConstraint,
     RobotLoadError,
+    RunFailed,
     SingularPartition,
     SpecError,
     StateError,
     TooManyConstraints,
     UnknownExampleRobot,
     UnsupportedModel,
+    ViewerError,
 )
 from .reduced import ForwardResult, Partition, ReducedDynamics, ReducedTerms
 from .robot import Robot, available_example_robots, load_robot
 from .scenario import Scenario, load_scenario
+
+
+def load_experiment(path: str | Path, **overrides: Any) -> Any:
+    """Load a spec and build its closed-loop run.
+
+    See :func:`constrained_control.experiment.load_experiment` (imported lazily: the control
+    and simulation stages are not needed to inspect a model).
+    """
+    from .experiment import load_experiment as _load
+
+    return _load(path, **overrides)
+
 
 __all__ = [
     "Circle",
@@ -50,9 +75,15 @@ __all__ = [
     "ForwardResult",
     "FrameConstraint",
     "FrameNotFound",
+    "InconsistentInertia",
     "InfeasibleConstraint",
     "InvalidConstraint",
+    "InvalidDisturbance",
+    "InvalidGains",
     "InvalidPartition",
+    "InvalidSimulation",
+    "InvalidTrajectory",
+    "InvalidUncertainty",
     "JointNotFound",
     "Line",
     "Partition",
@@ -63,6 +94,7 @@ __all__ = [
     "ReducedTerms",
     "Robot",
     "RobotLoadError",
+    "RunFailed",
     "Scenario",
     "SingularPartition",
     "SpecError",
@@ -71,8 +103,10 @@ __all__ = [
     "TooManyConstraints",
     "UnknownExampleRobot",
     "UnsupportedModel",
+    "ViewerError",
     "__version__",
     "available_example_robots",
+    "load_experiment",
     "load_robot",
     "load_scenario",
 ]

@@ -14,11 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .errors import ConstrainedControlError
-
-
-class RunFailed(ConstrainedControlError):
-    """A simulation stopped early (diverged, left the manifold ...); its results are written."""
+from .errors import (
+    ConstrainedControlError,
+    RunFailed,
+)
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:

@@ -195,3 +195,69 @@ class TooManyConstraints(ConstrainedControlError):
             f"{rows} constraint rows on a robot with {nv} joints leave no motion on the "
             f"manifold (need m < nv); remove constraints or unlock joints"
         )
+
+
+class InvalidGains(ConstrainedControlError):
+    """Controller gains or weights that admit no valid controller.
+
+    The message is one line: the failed condition, the numbers that show it, and the fix.
+
+    Attributes:
+        condition: Short name of the failed condition, a key of :data:`CONDITIONS`
+            (e.g. ``"Q11_not_proportional_to_Rinv"``, ``"K_not_spd"``, ``"Q_not_pd"``,
+            ``"R_not_pd"``, ``"K_not_symmetric"``, ``"Gamma_unstable"``).
+        problem: The message without the ``condition`` prefix.
+    """
+
+    def __init__(self, condition: str, problem: str) -> None:
+        self.condition = condition
+        self.problem = problem
+        super().__init__(f"invalid gains [{condition}]: {problem}")
+
+
+class InconsistentInertia(ConstrainedControlError):
+    """A link's inertial parameters are not those of a physical rigid body.
+
+    Attributes:
+        link: The link (``"link2"``, ``"payload"`` ...).
+        problem: What is wrong and how to fix it.
+    """
+
+    def __init__(self, link: str, problem: str) -> None:
+        self.link = link
+        self.problem = problem
+        super().__init__(f"link {link!r}: {problem}")
+
+
+class InvalidUncertainty(ConstrainedControlError):
+    """An :class:`Uncertainty` box is empty or would produce unphysical plants.
+
+    Attributes:
+        field: The offending field (``"mass_scale"`` ...).
+        problem: What is wrong and how to fix it.
+    """
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        super().__init__(f"Uncertainty.{field}: {problem}")
+
+
+class InvalidSimulation(ConstrainedControlError):
+    """Simulation settings are invalid."""
+
+
+class InvalidDisturbance(ConstrainedControlError):
+    """A disturbance or noise specification is malformed."""
+
+
+class InvalidTrajectory(ConstrainedControlError):
+    """A reference trajectory or force profile is malformed."""
+
+
+class ViewerError(ConstrainedControlError):
+    """The meshcat server could not be started or reached."""
+
+
+class RunFailed(ConstrainedControlError):
+    """A simulation stopped early (diverged, left the manifold ...); its results are written."""

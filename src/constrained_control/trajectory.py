@@ -22,11 +22,9 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .errors import ConstrainedControlError
-
-
-class InvalidTrajectory(ConstrainedControlError):
-    """A reference trajectory or force profile is malformed."""
+from .errors import (
+    InvalidTrajectory,
+)
 
 
 class MotionSample(NamedTuple):

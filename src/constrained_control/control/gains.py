@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from constrained_control.errors import ConstrainedControlError
+from ..errors import InvalidGains
 
 __all__ = [
     "CONDITIONS",
@@ -71,24 +71,6 @@ CONDITIONS: dict[str, str] = {
 
 #: Residual of (46) (relative to max(1, ‖Q‖)) above which a solution is a bug, not roundoff.
 RESIDUAL_BOUND = 1e-10
-
-
-class InvalidGains(ConstrainedControlError):
-    """Controller gains or weights that admit no valid controller.
-
-    The message is one line: the failed condition, the numbers that show it, and the fix.
-
-    Attributes:
-        condition: Short name of the failed condition, a key of :data:`CONDITIONS`
-            (e.g. ``"Q11_not_proportional_to_Rinv"``, ``"K_not_spd"``, ``"Q_not_pd"``,
-            ``"R_not_pd"``, ``"K_not_symmetric"``, ``"Gamma_unstable"``).
-        problem: The message without the ``condition`` prefix.
-    """
-
-    def __init__(self, condition: str, problem: str) -> None:
-        self.condition = condition
-        self.problem = problem
-        super().__init__(f"invalid gains [{condition}]: {problem}")
 
 
 # --------------------------------------------------------------------------------------------

@@ -37,7 +37,13 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
-from ..errors import ConstrainedControlError, FrameNotFound, JointNotFound, RobotLoadError
+from ..errors import (
+    FrameNotFound,
+    InconsistentInertia,
+    InvalidUncertainty,
+    JointNotFound,
+    RobotLoadError,
+)
 from ..robot import check_urdf_text
 
 __all__ = [
@@ -65,34 +71,6 @@ PAYLOAD_JOINT = "payload_joint"
 _YOURDFPY_TAGS = frozenset({"link", "joint", "material"})
 
 _EIG_TOL = 1e-12  # [kg m²] allowed negative eigenvalue / triangle-inequality slack
-
-
-class InconsistentInertia(ConstrainedControlError):
-    """A link's inertial parameters are not those of a physical rigid body.
-
-    Attributes:
-        link: The link (``"link2"``, ``"payload"`` ...).
-        problem: What is wrong and how to fix it.
-    """
-
-    def __init__(self, link: str, problem: str) -> None:
-        self.link = link
-        self.problem = problem
-        super().__init__(f"link {link!r}: {problem}")
-
-
-class InvalidUncertainty(ConstrainedControlError):
-    """An :class:`Uncertainty` box is empty or would produce unphysical plants.
-
-    Attributes:
-        field: The offending field (``"mass_scale"`` ...).
-        problem: What is wrong and how to fix it.
-    """
-
-    def __init__(self, field: str, problem: str) -> None:
-        self.field = field
-        self.problem = problem
-        super().__init__(f"Uncertainty.{field}: {problem}")
 
 
 @dataclass(frozen=True)

@@ -27,14 +27,11 @@ import pinocchio as pin
 
 from .._fast import absmax
 from ..constraint import ConstraintSet, FrameConstraint
-from ..errors import ConstrainedControlError
+from ..errors import (
+    InvalidDisturbance,
+)
 from ..reduced import ReducedDynamics
 from ..robot import Robot
-
-
-class InvalidDisturbance(ConstrainedControlError):
-    """A disturbance or noise specification is malformed."""
-
 
 DisturbanceKind = Literal["none", "constant", "sine", "step"]
 

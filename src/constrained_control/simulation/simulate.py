@@ -22,15 +22,16 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .._fast import absmax
-from ..errors import ConstrainedControlError, InfeasibleConstraint, SingularPartition, StateError
+from ..errors import (
+    InfeasibleConstraint,
+    InvalidSimulation,
+    SingularPartition,
+    StateError,
+)
 from .plant import MeasurementNoise, TruthPlant
 
 DriftHandling = Literal["projection", "baumgarte", "both", "none"]
 Integrator = Literal["rk4", "scipy"]
-
-
-class InvalidSimulation(ConstrainedControlError):
-    """Simulation settings are invalid."""
 
 
 @dataclass(frozen=True)

@@ -20,13 +20,11 @@ import time
 from types import FrameType
 from typing import Any
 
-from ..errors import ConstrainedControlError
+from ..errors import (
+    ViewerError,
+)
 
 LOOPBACK = "127.0.0.1"
-
-
-class ViewerError(ConstrainedControlError):
-    """The meshcat server could not be started or reached."""
 
 
 class LoopbackServer:
