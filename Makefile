@@ -30,7 +30,7 @@ browser:
 	  fi; }
 
 test: setup browser
-	$(BIN)/python -m pytest tests --nbmake notebooks
+	$(BIN)/python -m pytest
 
 lint: setup
 	$(BIN)/ruff check .

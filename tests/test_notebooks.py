@@ -1,23 +1,19 @@
 """The notebooks in ``notebooks/``: committed without outputs, and runnable top to bottom.
 
-Each notebook must be valid nbformat v4 with the ``python3`` kernelspec, carry no stored
+Each notebook must be valid nbformat v4 with the ``python3`` kernelspec and carry no stored
 outputs, execution counts or widget state (the repository rule: notebooks are committed
-without outputs), and execute in a fresh kernel without a cell error. ``make test`` also runs
-them through ``pytest --nbmake notebooks/``; this test keeps the rule checked by the plain
-test-suite too.
+without outputs). Running them top to bottom is nbmake's job: ``pytest`` collects
+``notebooks/*.ipynb`` too (``--nbmake`` and ``testpaths`` in pyproject.toml).
 """
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
+import nbformat
 import pytest
 
 from conftest import ROOT
-
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS_DIR = ROOT / "notebooks"
 EXPECTED = [
@@ -26,8 +22,6 @@ EXPECTED = [
     "03_tuning.ipynb",
 ]
 NOTEBOOKS = sorted(NOTEBOOKS_DIR.glob("*.ipynb"))
-#: Seconds one notebook may take (each is written to run in well under a minute).
-TIME_LIMIT = 180.0
 
 
 def _ids(path: Path) -> str:
@@ -56,22 +50,3 @@ def test_committed_without_outputs(path: Path) -> None:
             continue
         assert cell.outputs == [], f"{path.name}: cell {i} has stored outputs"
         assert cell.execution_count is None, f"{path.name}: cell {i} has an execution count"
-
-
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids)
-def test_runs_top_to_bottom(path: Path) -> None:
-    nb = nbformat.read(path, as_version=4)
-    client = nbclient.NotebookClient(
-        nb,
-        timeout=300,
-        kernel_name="python3",
-        resources={"metadata": {"path": str(NOTEBOOKS_DIR)}},
-    )
-    start = time.perf_counter()
-    client.execute()  # raises CellExecutionError on the first failing cell
-    elapsed = time.perf_counter() - start
-    for i, cell in enumerate(nb.cells):
-        if cell.cell_type == "code":
-            errors = [o for o in cell.outputs if o.get("output_type") == "error"]
-            assert not errors, f"{path.name}: cell {i} raised {errors[0].get('ename')}"
-    assert elapsed < TIME_LIMIT, f"{path.name} took {elapsed:.0f} s (limit {TIME_LIMIT:.0f} s)"

@@ -10,18 +10,24 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _figure() -> tuple[Figure, Any]:
+    """A figure drawn by the Agg canvas directly: no pyplot and no global backend switch, so
+    a notebook's inline plotting is left alone."""
+    fig = Figure(figsize=(6.4, 3.6))
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot()
+
+
+def _save(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -38,7 +44,7 @@ def write_figures(
     paths: list[Path] = []
     suffix = f" — {title}" if title else ""
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _figure()
     for i, name in enumerate(position_names):
         (line,) = ax.plot(t, log["x2"][:, i], label=f"{name}")
         ax.plot(t, log["x2d"][:, i], "--", color=line.get_color(), label=f"{name} desired")
@@ -49,7 +55,7 @@ def write_figures(
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out_dir / "fig2_trajectory.png"))
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _figure()
     for i, name in enumerate(position_names):
         ax.plot(t, log["x2"][:, i] - log["x2d"][:, i], label=name)
     ax.set_xlabel("t [s]")
@@ -59,7 +65,7 @@ def write_figures(
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out_dir / "fig3_position_error.png"))
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    fig, ax = _figure()
     err = log["lam"] - log["lam_d"]
     for i in range(err.shape[1]):
         ax.plot(t, err[:, i], label=f"row {i}")
@@ -71,7 +77,7 @@ def write_figures(
     paths.append(_save(fig, out_dir / "fig4_force_error.png"))
 
     for j, name in enumerate(joint_names):
-        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        fig, ax = _figure()
         ax.plot(t, log["tau"][:, j])
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"tau_{j + 1} [N m]")

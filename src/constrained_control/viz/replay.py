@@ -75,3 +75,25 @@ def write_replay_html(
     out = Path(path)
     out.write_text(vis.static_html(), encoding="utf-8")
     return out
+
+
+def inline_html(
+    scene: TaskScene, log: dict[str, np.ndarray] | None = None, height: int = 400
+) -> str:
+    """The scene (and, given a log, the run's animation) as an iframe for a notebook cell.
+
+    The page is the same self-contained HTML as ``replay.html``, embedded with ``srcdoc``
+    (escaped as meshcat's own ``render_static`` does), so no server is needed.
+    """
+    from meshcat.visualizer import srcdoc_escape
+
+    vis = static_visualizer("constrained-control")
+    scene.draw(vis)
+    if log is not None and log["t"].size:
+        vis.set_animation(build_animation(scene, vis, log), play=True, repetitions=1)
+    srcdoc = srcdoc_escape(vis.static_html())
+    return (
+        f'<div style="height: {height}px; width: 100%">'
+        f'<iframe srcdoc="{srcdoc}" style="width: 100%; height: 100%; border: none"></iframe>'
+        "</div>"
+    )

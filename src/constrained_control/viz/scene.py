@@ -190,17 +190,15 @@ def arrow_transforms(
 
 
 def _label_png(text: str) -> bytes:
-    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig = plt.figure(figsize=(9.5, 2.0), dpi=100)
+    fig = Figure(figsize=(9.5, 2.0), dpi=100)
+    FigureCanvasAgg(fig)
     fig.patch.set_alpha(0.0)
     fig.text(0.02, 0.5, text, fontsize=24, va="center", color="#1a1a1a", linespacing=1.6)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", transparent=True)
-    plt.close(fig)
     return buf.getvalue()
 
 
