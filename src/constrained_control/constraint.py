@@ -36,6 +36,8 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _IDENTITY3 = np.eye(3)
 _IDENTITY3.setflags(write=False)
 _ZERO_ROWS = {k: np.zeros((k, 3)) for k in (1, 2, 3)}
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 for _z in _ZERO_ROWS.values():
     _z.setflags(write=False)
 
@@ -434,6 +436,44 @@ class ConstraintSet:
             row += c.rows
         return ConstraintTerms(phi, J, Jdot, Jdot @ v, positions, normals)
 
+    def compute_dynamics_terms(
+        self, data: pin.Data, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Φ (m,), J (m, nv), γ (m,)) from ``pin.computeAllTerms(model, data, q, v)``.
+
+        What a plant's KKT solve needs and no more (no J̇ matrix): γ = ∇hᵀ a0 + ṗᵀ∇²h ṗ with
+        a0 the frame's classical acceleration at q̈ = 0, which ``computeAllTerms`` leaves in
+        ``data`` (its bias-acceleration pass).
+        """
+        model = self.robot.model
+        if len(self.constraints) == 1:
+            c, fid = self.constraints[0], self.frame_ids[0]
+            p = pin.updateFramePlacement(model, data, fid).translation
+            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+            a0 = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+            pdot = Jp @ v
+            terms = c.surface.evaluate(p, pdot)
+            gamma = terms.N @ a0
+            if not c.surface.linear:
+                gamma += terms.Hpdot @ pdot
+            return terms.h, terms.N @ Jp, gamma
+        phi = np.empty(self.m)
+        J = np.empty((self.m, model.nv))
+        gamma = np.empty(self.m)
+        row = 0
+        for c, fid in zip(self.constraints, self.frame_ids, strict=True):
+            p = pin.updateFramePlacement(model, data, fid).translation
+            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+            a0 = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+            pdot = Jp @ v
+            terms = c.surface.evaluate(p, pdot)
+            sl = slice(row, row + c.rows)
+            phi[sl] = terms.h
+            J[sl] = terms.N @ Jp
+            gamma[sl] = terms.N @ a0 + terms.Hpdot @ pdot
+            row += c.rows
+        return phi, J, gamma
+
     def compute_drift(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """γ(q, v) = J̇ v (m,) [m/s²] at any velocity, from forward kinematics with q̈ = 0.
 
@@ -476,9 +516,12 @@ class ConstraintSet:
         """Return only Φ(q) (m,) [m] (forward kinematics, no Jacobian)."""
         model, data = self.robot.model, self._data
         pin.forwardKinematics(model, data, q)
+        if len(self.constraints) == 1:
+            p = pin.updateFramePlacement(model, data, self.frame_ids[0]).translation
+            return self.constraints[0].surface.evaluate(p, _ZERO3).h
         out = np.empty(self.m)
         row = 0
-        zero = np.zeros(3)
+        zero = _ZERO3
         for c, fid in zip(self.constraints, self.frame_ids, strict=True):
             p = pin.updateFramePlacement(model, data, fid).translation
             out[row : row + c.rows] = c.surface.evaluate(p, zero).h

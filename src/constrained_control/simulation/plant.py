@@ -219,17 +219,15 @@ class TruthPlant:
             total = self._total(t, tau)
             qdd = pin.forwardDynamics(model, data, total, J, drift)
             return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), phi, tangency)
-        pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        ct = self.constraint.compute_terms(data, v)
-        Jv = ct.J @ v
-        drift = ct.gamma
-        if self._k1:
-            drift = drift + self._k1 * Jv + self._k2 * ct.phi
+        pin.computeAllTerms(model, data, q, v)
+        phi, J, gamma = self.constraint.compute_dynamics_terms(data, v)
+        Jv = J @ v
+        drift = gamma + self._k1 * Jv + self._k2 * phi if self._k1 else gamma
         tangency = absmax(Jv)
         self._last_q, self._last_v = q, v
-        self._last_terms = (ct.J, drift, ct.phi, tangency)
-        qdd = pin.forwardDynamics(model, data, q, v, self._total(t, tau), ct.J, drift)
-        return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), ct.phi, tangency)
+        self._last_terms = (J, drift, phi, tangency)
+        qdd = pin.forwardDynamics(model, data, self._total(t, tau), J, drift)
+        return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), phi, tangency)
 
     def _total(self, t: float, tau: np.ndarray) -> np.ndarray:
         p = self.disturbance.torque(t)
