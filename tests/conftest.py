@@ -90,3 +90,36 @@ def make_dynamics(robot: Robot, frame: str, kind: str, qa: np.ndarray, seed: int
     surface = make_surface(kind, frame_position(robot, frame, qa), rng)
     cs = ConstraintSet(robot, [FrameConstraint(frame, surface)])
     return cs, ReducedDynamics(robot, cs)
+
+
+# ---------------------------------------------------------------- spec fragments (TOML text)
+SQRT2 = "1.4142135623730951"
+ROBOT = '[robot]\nurdf = "two_link.urdf"\n'
+INIT = "[initial]\njoints = { shoulder = -1.5707963267948966, elbow = 1.5707963267948966 }\n"
+
+
+def cylinder(radius: str = SQRT2, frame: str = "tip") -> str:
+    """The paper's constraint: the tip on a cylinder about the shoulder axis (y)."""
+    return (
+        "[[constraint]]\n"
+        f'frame = "{frame}"\n'
+        'surface = "cylinder"\n'
+        "center = [0.0, 0.0, 0.0]\n"
+        "axis = [0.0, 1.0, 0.0]\n"
+        f"radius = {radius}\n"
+    )
+
+
+CYL = cylinder()
+
+
+def billion_laughs(levels: int = 10) -> str:
+    """The classic entity-expansion bomb: 10**levels copies of "lol" once expanded."""
+    decls = ['  <!ENTITY lol0 "lol">']
+    for i in range(1, levels):
+        decls.append(f'  <!ENTITY lol{i} "{f"&lol{i - 1};" * 10}">')
+    return (
+        '<?xml version="1.0"?>\n'
+        "<!DOCTYPE robot [\n" + "\n".join(decls) + "\n]>\n"
+        f'<robot name="bomb"><link name="&lol{levels - 1};"/></robot>\n'
+    )

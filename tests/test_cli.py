@@ -13,37 +13,11 @@ from pathlib import Path
 
 import pytest
 
+from conftest import CYL, INIT, ROBOT, billion_laughs, cylinder
+
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "robots" / "two_link" / "paper.toml"
 TWO_LINK_URDF = REPO / "robots" / "two_link" / "two_link.urdf"
-
-ROBOT = '[robot]\nurdf = "two_link.urdf"\n'
-INIT = "[initial]\njoints = { shoulder = -1.5707963267948966, elbow = 1.5707963267948966 }\n"
-
-
-def cylinder(radius: str = "1.4142135623730951", frame: str = "tip") -> str:
-    return (
-        "[[constraint]]\n"
-        f'frame = "{frame}"\n'
-        'surface = "cylinder"\n'
-        "center = [0.0, 0.0, 0.0]\n"
-        "axis = [0.0, 1.0, 0.0]\n"
-        f"radius = {radius}\n"
-    )
-
-
-CYL = cylinder()
-
-
-def billion_laughs(levels: int = 10) -> str:
-    decls = ['  <!ENTITY lol0 "lol">']
-    for i in range(1, levels):
-        decls.append(f'  <!ENTITY lol{i} "{f"&lol{i - 1};" * 10}">')
-    return (
-        '<?xml version="1.0"?>\n'
-        "<!DOCTYPE robot [\n" + "\n".join(decls) + "\n]>\n"
-        f'<robot name="bomb"><link name="&lol{levels - 1};"/></robot>\n'
-    )
 
 
 def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:

@@ -37,27 +37,11 @@ from constrained_control import (
     load_scenario,
 )
 
+from conftest import CYL, INIT, ROBOT, billion_laughs, cylinder
+
 REPO = Path(__file__).resolve().parents[1]
 TWO_LINK_URDF = REPO / "robots" / "two_link" / "two_link.urdf"
-SQRT2 = "1.4142135623730951"
 
-ROBOT = '[robot]\nurdf = "two_link.urdf"\n'
-INIT = "[initial]\njoints = { shoulder = -1.5707963267948966, elbow = 1.5707963267948966 }\n"
-
-
-def cylinder(radius: str = SQRT2, frame: str = "tip") -> str:
-    """The paper's constraint: the tip on a cylinder about the shoulder axis (y)."""
-    return (
-        "[[constraint]]\n"
-        f'frame = "{frame}"\n'
-        'surface = "cylinder"\n'
-        "center = [0.0, 0.0, 0.0]\n"
-        "axis = [0.0, 1.0, 0.0]\n"
-        f"radius = {radius}\n"
-    )
-
-
-CYL = cylinder()
 
 # A URDF with a continuous (nq = 2, nv = 1) joint "spin" under the two-link arm.
 CONTINUOUS_URDF = """<?xml version="1.0"?>
@@ -113,18 +97,6 @@ WRIST = """  <joint name="wrist" type="revolute">
   </joint>
   <link name="link3"/>
 """
-
-
-def billion_laughs(levels: int = 10) -> str:
-    """The classic entity-expansion bomb: 10**levels copies of "lol" once expanded."""
-    decls = ['  <!ENTITY lol0 "lol">']
-    for i in range(1, levels):
-        decls.append(f'  <!ENTITY lol{i} "{f"&lol{i - 1};" * 10}">')
-    return (
-        '<?xml version="1.0"?>\n'
-        "<!DOCTYPE robot [\n" + "\n".join(decls) + "\n]>\n"
-        f'<robot name="bomb"><link name="&lol{levels - 1};"/></robot>\n'
-    )
 
 
 XXE = (

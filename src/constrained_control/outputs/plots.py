@@ -44,44 +44,35 @@ def write_figures(
     paths: list[Path] = []
     suffix = f" — {title}" if title else ""
 
+    def finish(fig: Figure, ax: Any, ylabel: str, title: str, name: str, legend: bool) -> None:
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title + suffix)
+        if legend:
+            ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        paths.append(_save(fig, out_dir / name))
+
     fig, ax = _figure()
     for i, name in enumerate(position_names):
         (line,) = ax.plot(t, log["x2"][:, i], label=f"{name}")
         ax.plot(t, log["x2d"][:, i], "--", color=line.get_color(), label=f"{name} desired")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("x2 [rad]")
-    ax.set_title("Trajectory and desired trajectory" + suffix)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    paths.append(_save(fig, out_dir / "fig2_trajectory.png"))
+    finish(fig, ax, "x2 [rad]", "Trajectory and desired trajectory", "fig2_trajectory.png", True)
 
     fig, ax = _figure()
     for i, name in enumerate(position_names):
         ax.plot(t, log["x2"][:, i] - log["x2d"][:, i], label=name)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("x2 - x2d [rad]")
-    ax.set_title("Position error" + suffix)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    paths.append(_save(fig, out_dir / "fig3_position_error.png"))
+    finish(fig, ax, "x2 - x2d [rad]", "Position error", "fig3_position_error.png", True)
 
     fig, ax = _figure()
     err = log["lam"] - log["lam_d"]
     for i in range(err.shape[1]):
         ax.plot(t, err[:, i], label=f"row {i}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("lambda - lambda_d [N]")
-    ax.set_title("Force error" + suffix)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    paths.append(_save(fig, out_dir / "fig4_force_error.png"))
+    finish(fig, ax, "lambda - lambda_d [N]", "Force error", "fig4_force_error.png", True)
 
     for j, name in enumerate(joint_names):
         fig, ax = _figure()
         ax.plot(t, log["tau"][:, j])
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(f"tau_{j + 1} [N m]")
-        ax.set_title(f"Torque applied to joint {j + 1} ({name})" + suffix)
-        ax.grid(alpha=0.3)
-        paths.append(_save(fig, out_dir / f"fig{5 + j}_torque_{name}.png"))
+        title = f"Torque applied to joint {j + 1} ({name})"
+        finish(fig, ax, f"tau_{j + 1} [N m]", title, f"fig{5 + j}_torque_{name}.png", False)
     return paths
