@@ -17,7 +17,7 @@ from .control.bounds import RegressorBound
 from .control.controller import ComputedTorqueController, MnifController
 from .control.gains import RiccatiGains, gains_from_paper, solve_riccati
 from .control.robust import BoundaryLayer, RobustTerm
-from .errors import SpecError
+from .errors import ConstrainedControlError, SpecError
 from .robot import robot_from_urdf_text
 from .scenario import Scenario, load_scenario
 from .simulation.perturb import (
@@ -127,12 +127,8 @@ def build_reference(scenario: Scenario) -> TaskReference:
             force = ForceProfile(value, tr.force_ramp)
     except SpecError:
         raise
-    except Exception as exc:
-        from .errors import ConstrainedControlError
-
-        if isinstance(exc, ConstrainedControlError):
-            raise SpecError(where, "[trajectory]", str(exc)) from exc
-        raise
+    except ConstrainedControlError as exc:
+        raise SpecError(where, "[trajectory]", str(exc)) from exc
     return TaskReference(motion, force)
 
 
@@ -143,8 +139,6 @@ def build_gains(
 
     ``M2`` is M2*(q0), needed for ``Rinv = "inertia"``.
     """
-    from .errors import ConstrainedControlError
-
     try:
         if spec.Q is not None and spec.R is not None:
             R = np.asarray(spec.R, dtype=float)
@@ -159,12 +153,8 @@ def build_gains(
             Rinv = spec.bandwidth * 0.5 * (M2 + M2.T)
         return gains_from_paper(alpha, Gamma, Rinv, spec.K, p=p)
     except ConstrainedControlError as exc:
-        raise _prefixed(exc, where) from exc
-
-
-def _prefixed(exc: Exception, where: str) -> Exception:
-    exc.args = (f"{where}: [controller]: {exc}",)
-    return exc
+        _add_context(exc, where, "[controller]")
+        raise
 
 
 def check_reference(
@@ -266,8 +256,6 @@ def build_experiment(
     Raises:
         ConstrainedControlError: Bad gains, inconsistent plant parameters, bad settings.
     """
-    from .errors import ConstrainedControlError
-
     spec = _spec_of(scenario)
     where = str(scenario.path or "<dict>")
     robot = scenario.robot
@@ -280,7 +268,8 @@ def build_experiment(
     try:
         worst_cond = check_reference(scenario, reference, run_duration)
     except ConstrainedControlError as exc:
-        raise _prefixed_table(exc, where, "[trajectory]") from exc
+        _add_context(exc, where, "[trajectory]")
+        raise
     sim_seed = sim.seed if seed is None else seed
     plant_seed = (
         (spec.plant.seed if spec.plant.seed is not None else sim.seed) if seed is None else seed
@@ -313,7 +302,8 @@ def build_experiment(
         baumgarte = sim.baumgarte if sim.drift in ("baumgarte", "both") else 0.0
         plant = TruthPlant(plant_robot, scenario.constraint.constraints, disturbance, baumgarte)
     except ConstrainedControlError as exc:
-        raise _prefixed_table(exc, where, "[plant]") from exc
+        _add_context(exc, where, "[plant]")
+        raise
 
     # controller
     cs = spec.controller
@@ -378,7 +368,8 @@ def build_experiment(
     except SpecError:
         raise
     except ConstrainedControlError as exc:
-        raise _prefixed_table(exc, where, "[controller]") from exc
+        _add_context(exc, where, "[controller]")
+        raise
     ns = spec.noise
     noise = (
         MeasurementNoise(ns.q, ns.v, ns.lam, seed=sim_seed) if (ns.q or ns.v or ns.lam) else None
@@ -399,11 +390,11 @@ def build_experiment(
     return Experiment(scenario, reference, ctrl, plant, plant_text, settings, noise, description)
 
 
-def _prefixed_table(exc: Exception, where: str, table: str) -> Exception:
+def _add_context(exc: Exception, where: str, table: str) -> None:
+    """Prefix an error's one-line message with the spec file and table it comes from."""
     msg = str(exc)
     if not msg.startswith(where):
         exc.args = (f"{where}: {table}: {msg}",)
-    return exc
 
 
 def load_experiment(path: str | Path, **overrides: Any) -> Experiment:
