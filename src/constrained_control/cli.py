@@ -53,19 +53,27 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         f"{exp.settings.duration:g} s at {exp.settings.rate:g} Hz -> {out_dir}",
         file=sys.stderr,
     )
+    from .viz.server import handle_termination
+
+    handle_termination()  # SIGTERM ends a run like Ctrl-C: what was computed is written
     server = None
     on_tick = None
     scene = exp.scene()
     if args.live:
         from .viz.live import LiveView
-        from .viz.server import LoopbackServer, handle_termination
+        from .viz.server import LoopbackServer
 
-        handle_termination()  # SIGTERM ends the run like Ctrl-C: results kept, server stopped
+        if not args.speed > 0:
+            raise ConstrainedControlError(f"--speed must be > 0 (got {args.speed}); try 1 or 2")
         server = LoopbackServer()
         print(f"live viewer: {server.web_url}", file=sys.stderr, flush=True)
-        vis = server.visualizer()
-        scene.draw(vis)
-        on_tick = LiveView(scene, vis, speed=args.speed)
+        try:
+            vis = server.visualizer()
+            scene.draw(vis)
+            on_tick = LiveView(scene, vis, speed=args.speed)
+        except BaseException:
+            server.close()
+            raise
     try:
         bar = _progress_bar(exp.settings.steps, enabled=not (args.quiet or args.live))
         with warnings.catch_warnings(record=True) as caught:
