@@ -106,7 +106,7 @@ class Scenario:
         with _Context(f"{where}: [[constraint]]"):
             if constraint.m == robot.nv:
                 # As many rows as joints: redundant rows are the likelier mistake.
-                _, J = constraint.compute_jacobian(_initial_configuration(robot, spec))
+                _, J = constraint.compute_jacobian(_initial_configuration(robot, spec, where))
                 check_rank(J)
             if constraint.m >= robot.nv:
                 raise TooManyConstraints(constraint.m, robot.nv)
@@ -115,7 +115,7 @@ class Scenario:
                 robot, constraint, force_coordinates=spec.partition.force_coordinates
             )
         with _Context(f"{where}: [initial]"):
-            q = _initial_configuration(robot, spec)
+            q = _initial_configuration(robot, spec, where)
         with _Context(f"{where}: [initial] (projecting onto the constraint)"):
             q0 = dynamics.project(q)
             dynamics.compute(q0)  # refuses a singular fixed partition at the start
@@ -127,12 +127,12 @@ class Scenario:
         return cls.from_spec(validate_spec(data), Path(base_dir))
 
 
-def _initial_configuration(robot: Robot, spec: ScenarioSpec) -> np.ndarray:
+def _initial_configuration(robot: Robot, spec: ScenarioSpec, where: str) -> np.ndarray:
     init = spec.initial
     if init.q is not None:
         if len(init.q) != robot.nq:
             raise SpecError(
-                "spec",
+                where,
                 "[initial]",
                 f"key 'q' has {len(init.q)} values, the robot has nq = {robot.nq} "
                 f"({', '.join(robot.joint_names)})",
@@ -160,10 +160,6 @@ class _Context:
             msg = str(exc)
             if not msg.startswith(self.where.split(":")[0]):
                 exc.args = (f"{self.where}: {msg}",)
-        elif isinstance(exc, SpecError) and exc.path == "spec":
-            file = self.where.split(": ")[0]
-            exc.path = file
-            exc.args = (f"{file}: {exc.location}: {exc.problem}",)
         return False
 
 
