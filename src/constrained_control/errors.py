@@ -78,13 +78,16 @@ class UnsupportedModel(ConstrainedControlError):
 
 class _UnknownName(ConstrainedControlError):
     kind = "name"
-    hint = ""
 
     def __init__(self, name: str, valid: Sequence[str]) -> None:
+        import difflib
+
         self.name = name
         self.valid = list(valid)
+        close = difflib.get_close_matches(name, self.valid, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
         super().__init__(
-            f"unknown {self.kind} {name!r}{self.hint}; valid {self.kind}s: {', '.join(self.valid)}"
+            f"unknown {self.kind} {name!r}{hint}; valid {self.kind}s: {', '.join(self.valid)}"
         )
 
 
