@@ -184,6 +184,14 @@ class FastMnifController(MnifController):
         super().reset(q0)
         self._setup()
 
+    def warm_up(self, q0: np.ndarray, v0: np.ndarray, lam: np.ndarray) -> None:
+        """Run one step (compiling the kernels, or loading them from numba's cache), then
+        reset: the controller's state is as after :meth:`reset`."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ChatteringWarning)
+            self.step(0.0, q0, v0, lam)
+        self.reset(q0)
+
     def _setup(self) -> None:
         dyn = self.dynamics
         part = dyn.partition

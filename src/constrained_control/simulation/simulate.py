@@ -168,7 +168,6 @@ def simulate(
         The :class:`SimulationResult` (never raises for a failing run: it reports it).
     """
     settings = settings or SimulationSettings()
-    wall0 = time.perf_counter()
     nv = plant.robot.nv
     q, v = plant.project(np.asarray(q0, float), np.zeros(nv) if v0 is None else np.asarray(v0))
     controller.reset(q)
@@ -184,6 +183,10 @@ def simulate(
     A = log.arrays
     tau = np.zeros(nv)
     lam = plant.evaluate(0.0, q, v, tau).lam
+    warm_up = getattr(controller, "warm_up", None)
+    if warm_up is not None:
+        warm_up(q, v, lam)  # one-time compilation (fast path) is not part of the run's time
+    wall0 = time.perf_counter()
     status, reason = "ok", ""
     projections = 0
     ode_rhs = _make_rhs(plant)
