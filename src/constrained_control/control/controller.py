@@ -191,7 +191,7 @@ class MnifController:
                 rho = self.rho_bound.compute(model, self.dynamics.data, q, v, qdd_cmd, terms.T2)
             width = self.robust.width(t)
             tau2 = tau2 + self.robust(t, r, rho)  # (62)
-            self._check_chattering(t, terms, rho, width)
+            self._check_chattering(t, terms.M2, rho, width)
         u2 = terms.M2 @ a_cmd + terms.C2 @ (xd2d - GA @ xt) + terms.G2 + tau2 / alpha  # (36)
         u1 = terms.J1.T @ self.force.update(lam_d, lam, self.dt)
         u1 = u1 + self._ff.compute(terms, x2d, xd2d, xdd2d)  # (20)
@@ -199,11 +199,11 @@ class MnifController:
         self._steps += 1
         return ControlStep(_assemble_torque(terms, u1, u2), x2d, lam_d, V, rho, width)
 
-    def _check_chattering(self, t: float, terms: ReducedTerms, rho: float, width: float) -> None:
+    def _check_chattering(self, t: float, M2: np.ndarray, rho: float, width: float) -> None:
+        """Warn (once) and record t when εφ(t) falls below ρ²Δt / (2 λmin(M2*)) (DESIGN §4)."""
         if self.chattering_time is not None:
             return
         if self._steps % 50 == 0 or not math.isfinite(self._m2_min):
-            M2 = terms.M2
             self._m2_min = float(M2[0, 0]) if M2.shape[0] == 1 else float(np.linalg.eigvalsh(M2)[0])
         limit = rho * rho * self.dt / (2.0 * self._m2_min)  # chattering_limit, unvalidated
         if width < limit:

@@ -440,29 +440,11 @@ class FastMnifController(MnifController):
         scal = self._scal
         if robust is not None:
             rho = float(scal[kn.S_RHO])
-            self._check_chattering_fast(t, rho, width)
+            self._check_chattering(t, self._M2, rho, width)
         self._steps += 1
         return ControlStep(
             self._tau.copy(), self._x2d_w.copy(), lam_d, float(scal[kn.S_V]), rho, width
         )
-
-    def _check_chattering_fast(self, t: float, rho: float, width: float) -> None:
-        if self.chattering_time is not None:
-            return
-        if self._steps % 50 == 0 or not math.isfinite(self._m2_min):
-            M2 = self._M2
-            self._m2_min = float(M2[0, 0]) if M2.shape[0] == 1 else float(np.linalg.eigvalsh(M2)[0])
-        limit = rho * rho * self.dt / (2.0 * self._m2_min)
-        if width < limit:
-            self.chattering_time = t
-            warnings.warn(
-                f"t = {t:.3f} s: the robust term's boundary layer eps*phi(t) = {width:.3g} fell "
-                f"below the sampled-stability limit rho^2 dt / (2 lambda_min(M2*)) = {limit:.3g}: "
-                "the sampled controller will chatter; use a constant or floored layer "
-                '(e.g. layer = "constant") or a higher rate',
-                ChatteringWarning,
-                stacklevel=3,
-            )
 
     def _fail(self, status: int) -> None:
         scal = self._scal
