@@ -58,7 +58,6 @@ import argparse
 import functools
 import importlib.util
 import math
-import statistics
 import sys
 import warnings
 from collections.abc import Callable
@@ -297,29 +296,8 @@ def build_case(label: str, spec: str) -> Case:
 
 
 def measure(case: Case, blocks: int, block_ms: float) -> Result:
-    """Median per-call times of (a) and (b) over interleaved blocks."""
-    block_ns = block_ms * 1e6
-    for _ in range(3):  # warm caches and allocator
-        case.step()
-        case.floor()
-    n_step = calibrate(case.step, block_ns)
-    n_floor = calibrate(case.floor, block_ns)
-    stp: list[float] = []
-    flo: list[float] = []
-    for i in range(blocks):
-        if i % 2 == 0:
-            stp.append(time_block(case.step, n_step))
-            flo.append(time_block(case.floor, n_floor))
-        else:
-            flo.append(time_block(case.floor, n_floor))
-            stp.append(time_block(case.step, n_step))
-    return Result(
-        case,
-        statistics.median(stp) / 1e3,
-        statistics.median(flo) / 1e3,
-        [t / 1e3 for t in stp],
-        [t / 1e3 for t in flo],
-    )
+    """Median per-call times of (a) and (b) over interleaved blocks (bench_dynamics' method)."""
+    return Result(case, *_bd.measure_pair(case.step, case.floor, blocks, block_ms))
 
 
 def run_scenario(spec: str, duration: float) -> SimulationResult:

@@ -185,30 +185,39 @@ def calibrate(fn: Callable[[], object], block_ns: float) -> int:
     return max(1, round(n * block_ns / max(elapsed, 1.0)))
 
 
-def measure(case: Case, blocks: int, block_ms: float) -> Result:
-    """Median per-call times of (a) and (b) over interleaved blocks."""
+def measure_pair(
+    code: Callable[[], object], floor: Callable[[], object], blocks: int, block_ms: float
+) -> tuple[float, float, list[float], list[float]]:
+    """Median per-call µs of ``code`` and ``floor`` over interleaved blocks, and the blocks.
+
+    Shared with ``bench_control.py``: the same method for both benchmarks.
+    """
     block_ns = block_ms * 1e6
     for _ in range(3):  # warm caches and allocator
-        case.reduced()
-        case.floor()
-    n_red = calibrate(case.reduced, block_ns)
-    n_floor = calibrate(case.floor, block_ns)
-    red: list[float] = []
+        code()
+        floor()
+    n_code = calibrate(code, block_ns)
+    n_floor = calibrate(floor, block_ns)
+    cod: list[float] = []
     flo: list[float] = []
     for i in range(blocks):
         if i % 2 == 0:
-            red.append(time_block(case.reduced, n_red))
-            flo.append(time_block(case.floor, n_floor))
+            cod.append(time_block(code, n_code))
+            flo.append(time_block(floor, n_floor))
         else:
-            flo.append(time_block(case.floor, n_floor))
-            red.append(time_block(case.reduced, n_red))
-    return Result(
-        case,
-        statistics.median(red) / 1e3,
+            flo.append(time_block(floor, n_floor))
+            cod.append(time_block(code, n_code))
+    return (
+        statistics.median(cod) / 1e3,
         statistics.median(flo) / 1e3,
-        [t / 1e3 for t in red],
+        [t / 1e3 for t in cod],
         [t / 1e3 for t in flo],
     )
+
+
+def measure(case: Case, blocks: int, block_ms: float) -> Result:
+    """Median per-call times of (a) and (b) over interleaved blocks."""
+    return Result(case, *measure_pair(case.reduced, case.floor, blocks, block_ms))
 
 
 def spread(values: list[float]) -> str:

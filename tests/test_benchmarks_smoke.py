@@ -22,26 +22,12 @@ CONTROL_LAST_LINE = re.compile(
 CONTROL_SIM_LINE = re.compile(r"^paper scenario: \d+(\.\d+)? simulated s per wall s$")
 
 
-def test_bench_dynamics_quick(tmp_path: Path) -> None:
-    # Run from an unrelated folder: the script must find robots/ from its own location.
+def run_quick(script: Path, cwd: Path) -> list[str]:
+    """Run a benchmark with --quick from an unrelated folder (it must find robots/ from its
+    own location); return its output lines."""
     proc = subprocess.run(
-        [sys.executable, str(BENCH), "--quick"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
-    lines = proc.stdout.strip().splitlines()
-    assert lines, f"no output; stderr:\n{proc.stderr}"
-    assert LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
-
-
-def test_bench_control_quick(tmp_path: Path) -> None:
-    # From an unrelated folder, as above: robots/ is found from the script's own location.
-    proc = subprocess.run(
-        [sys.executable, str(BENCH_CONTROL), "--quick"],
-        cwd=tmp_path,
+        [sys.executable, str(script), "--quick"],
+        cwd=cwd,
         capture_output=True,
         text=True,
         timeout=600,
@@ -49,5 +35,15 @@ def test_bench_control_quick(tmp_path: Path) -> None:
     assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
     lines = proc.stdout.strip().splitlines()
     assert len(lines) >= 2, f"too little output:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    return lines
+
+
+def test_bench_dynamics_quick(tmp_path: Path) -> None:
+    lines = run_quick(BENCH, tmp_path)
+    assert LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
+
+
+def test_bench_control_quick(tmp_path: Path) -> None:
+    lines = run_quick(BENCH_CONTROL, tmp_path)
     assert CONTROL_LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
     assert CONTROL_SIM_LINE.match(lines[-2]), f"unexpected second-to-last line: {lines[-2]!r}"
