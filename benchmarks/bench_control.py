@@ -18,10 +18,10 @@ state it times:
       (LOCAL_WORLD_ALIGNED); ``crba(q)``, ``computeCoriolisMatrix(q, v)``,
       ``computeGeneralizedGravity(q)``;
     - force feed-forward: ``forwardKinematics(q, v_d, 0)`` and per frame
-      ``updateFramePlacement``, ``getFrameClassicalAcceleration``, ``getFrameVelocity``
-      (γ at v_d = T2 ẋ2d); ``rnea(q, v_d, a_d)``; for G1*(x2d) the converged Newton check
-      ``forwardKinematics(q_d)`` + ``updateFramePlacement`` per frame and
-      ``computeGeneralizedGravity(q_d)``, q_d = Ω(x2d);
+      ``getFrameClassicalAcceleration``, ``getFrameVelocity`` (γ at v_d = T2 ẋ2d; the frame
+      placement at q is the one already taken); ``rnea(q, v_d, a_d)``; for G1*(x2d) the
+      converged Newton check ``forwardKinematics(q_d)`` + ``updateFramePlacement`` per frame
+      and ``computeGeneralizedGravity(q_d)``, q_d = Ω(x2d);
     - with an online ρ bound (``controller.rho_bound``: UR5 and Panda)
       ``computeJointTorqueRegressor(q, v, q̈_cmd)``.
 
@@ -164,8 +164,7 @@ def fixed_state(exp: Experiment) -> State:
 
     terms = dyn.compute(q, v)
     v_d = terms.T2 @ xd2d
-    model = exp.scenario.robot.model
-    gamma_d = dyn.constraint.compute_drift(model.createData(), q, v_d)
+    gamma_d = dyn.constraint.compute_drift(q, v_d)
     a_d = terms.T2 @ xdd2d
     a_d[f] -= terms.J1inv @ gamma_d
     qd = q.copy()
@@ -217,10 +216,9 @@ def make_floor(exp: Experiment, s: State) -> Callable[[], tuple]:
         fk(model, data, q, v_d, zero)
         drift = []
         for fid in frame_ids:
-            oMf = placement(model, data, fid)
             a0 = frame_acc(model, data, fid, lwa)
             pdot = frame_vel(model, data, fid, lwa)
-            drift.append((oMf, a0, pdot))
+            drift.append((a0, pdot))
         tau_d = rnea(model, data, q, v_d, a_d)
         fk(model, data, q_d)
         for fid in frame_ids:

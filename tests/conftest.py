@@ -19,12 +19,37 @@ from constrained_control import (
     ReducedDynamics,
     Sphere,
     load_robot,
+    registered_kinds,
 )
+from constrained_control import make_surface as _make
 from constrained_control.robot import Robot
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ROOT / "robots"
-SURFACE_KINDS = ["plane", "sphere", "cylinder", "circle", "line", "point"]
+EXAMPLES = ROOT / "examples"
+
+
+def _import_example(name: str):
+    """Import examples/<name>.py once (registering what it registers)."""
+    import importlib.util
+    import sys
+
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+#: The example's ellipsoid is registered for the whole session, so that every test that runs
+#: over the registered surface kinds runs over a kind defined outside the package too.
+CUSTOM_SURFACE = _import_example("custom_surface")
+SURFACE_KINDS = [k.name for k in registered_kinds()]
+BUILTIN_KINDS = ["plane", "sphere", "cylinder", "circle", "line", "point"]
+assert SURFACE_KINDS[: len(BUILTIN_KINDS)] == BUILTIN_KINDS and "ellipsoid" in SURFACE_KINDS
 
 #: (example name, locked joints, constrained frame, a configuration away from singularities)
 ARMS = {
@@ -82,7 +107,11 @@ def make_surface(kind: str, p0: np.ndarray, rng: np.random.Generator):
         return Line(p0 + 0.2 * d, d)
     if kind == "point":
         return Point(p0)
-    raise ValueError(kind)
+    if kind == "ellipsoid":
+        a = np.array([0.30, 0.25, 0.20])
+        w = _unit(rng.normal(size=3))
+        return _make("ellipsoid", center=p0 - a * w, semi_axes=a)
+    raise ValueError(f"no test surface for kind {kind!r}: add one to conftest.make_surface")
 
 
 def make_dynamics(robot: Robot, frame: str, kind: str, qa: np.ndarray, seed: int = 0):

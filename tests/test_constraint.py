@@ -1,77 +1,71 @@
-"""Constraint layer: every row is a signed distance with a unit gradient (DESIGN §2)."""
+"""Constraint layer: Φ, J, J̇ and γ of every registered surface kind on real arms, held to
+finite differences on the configuration manifold (``pin.integrate``), with and without a tool
+offset; rows stacked in order."""
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
-from constrained_control import (
-    Circle,
-    ConstraintSet,
-    Cylinder,
-    FrameConstraint,
-    Line,
-    Plane,
-    Point,
-    Sphere,
-    load_robot,
-)
+from constrained_control import ConstraintSet, FrameConstraint, Plane, Sphere, load_robot
 
 from conftest import ARMS, SURFACE_KINDS, frame_position, make_surface
 
-
-def exact_distance(surface, p):
-    """Independent geometric distances, row by row."""
-    if isinstance(surface, Plane):
-        return [surface.normal @ (p - surface.point)]
-    if isinstance(surface, Sphere):
-        return [np.linalg.norm(p - surface.center) - surface.radius]
-    if isinstance(surface, Cylinder):
-        d = p - surface.center
-        return [np.linalg.norm(np.cross(surface.axis, d)) - surface.radius]
-    if isinstance(surface, Circle):
-        d = p - surface.center
-        return [surface.normal @ d, np.linalg.norm(np.cross(surface.normal, d)) - surface.radius]
-    if isinstance(surface, Line):
-        return [None, None]
-    if isinstance(surface, Point):
-        return list(p - surface.point)
-    raise TypeError
+OFFSETS = [(0.0, 0.0, 0.0), (0.03, -0.02, 0.12)]
 
 
+def tool_point(robot, frame: str, q: np.ndarray, offset) -> np.ndarray:
+    """The frame's point at ``offset`` (frame axes), by Pinocchio's placement alone."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return data.oMf[robot.model.getFrameId(frame)].act(np.asarray(offset, dtype=float))
+
+
+def central(f, h):
+    return (f(h) - f(-h)) / (2 * h)
+
+
+@pytest.mark.parametrize("offset", OFFSETS, ids=["origin", "offset"])
 @pytest.mark.parametrize("kind", SURFACE_KINDS)
-def test_rows_are_signed_distances_with_unit_gradients(kind):
-    rng = np.random.default_rng(3)
-    surface = make_surface(kind, np.array([0.4, 0.1, 0.3]), rng)
-    for _ in range(50):
-        p = rng.normal(size=3)
-        pdot = rng.normal(size=3)
-        h, N, Hp = surface.evaluate(p, pdot)
-        assert h.shape == (surface.rows,) and N.shape == (surface.rows, 3)
-        np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-14)
-        for row, expect in enumerate(exact_distance(surface, p)):
-            if expect is not None:
-                assert h[row] == pytest.approx(expect, abs=1e-12)
-        if kind == "line":
-            # distance to the line = norm of the two rows
-            d = p - surface.point
-            dist = np.linalg.norm(d - (d @ surface.direction) * surface.direction)
-            assert np.linalg.norm(h) == pytest.approx(dist, abs=1e-12)
-            np.testing.assert_allclose(N @ surface.direction, 0.0, atol=1e-14)
-        # gradient and Hessian term against central differences of h
-        eps = 1e-6
-        for e in np.eye(3):
-            fd = (surface.evaluate(p + eps * e, pdot).h - surface.evaluate(p - eps * e, pdot).h) / (
-                2 * eps
-            )
-            np.testing.assert_allclose(N @ e, fd, atol=1e-8)
-        dN = (
-            surface.evaluate(p + eps * pdot, pdot).N - surface.evaluate(p - eps * pdot, pdot).N
-        ) / (2 * eps)
-        np.testing.assert_allclose(Hp, dN, atol=1e-7)
-        # a step of -h along the gradient lands on a distance surface (one row at a time)
-        if kind in ("plane", "sphere", "cylinder"):
-            assert surface.evaluate(p - h[0] * N[0], pdot).h[0] == pytest.approx(0.0, abs=1e-12)
+def test_jacobian_and_drift_against_finite_differences(arm, kind, offset):
+    robot, frame, qa = arm
+    model = robot.model
+    rng = np.random.default_rng(21)
+    surface = make_surface(kind, tool_point(robot, frame, qa, offset), rng)
+    cs = ConstraintSet(robot, [FrameConstraint(frame, surface, offset)])
+    for _ in range(6):
+        q = pin.integrate(model, qa, 0.1 * rng.normal(size=model.nv))
+        v = rng.normal(size=model.nv)
+        t = cs.compute_all(q, v)
+        # the point and Φ by Pinocchio's placement and the surface alone
+        p = tool_point(robot, frame, q, offset)
+        np.testing.assert_allclose(t.positions[0], p, atol=1e-14)
+        np.testing.assert_allclose(t.phi, surface.evaluate(p).h, atol=1e-14)
+        h = 1e-6
+        J_fd = np.column_stack(
+            [
+                central(lambda s, e=e: cs.compute_phi(pin.integrate(model, q, s * e)), h)
+                for e in np.eye(model.nv)
+            ]
+        )
+        assert np.max(np.abs(J_fd - t.J)) <= 2e-8
+        dJ = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1], h)
+        assert np.max(np.abs(dJ - t.Jdot)) <= 1e-6 * (1 + np.abs(t.Jdot).max())
+        np.testing.assert_allclose(t.gamma, t.Jdot @ v, rtol=1e-12, atol=1e-12)
+        # γ = Φ̈ along q(s) = q + s v (q̈ = 0), by second differences of Φ alone
+        h2 = 1e-4
+        phi_dd = (
+            cs.compute_phi(pin.integrate(model, q, h2 * v))
+            - 2 * cs.compute_phi(q)
+            + cs.compute_phi(pin.integrate(model, q, -h2 * v))
+        ) / h2**2
+        assert np.max(np.abs(t.gamma - phi_dd)) <= 1e-5 * (1 + np.abs(t.gamma).max())
+        # γ at another velocity, from second-order kinematics (the drift the controller uses)
+        w = rng.normal(size=model.nv)
+        Jdot_w = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * w))[1], h)
+        g_w = cs.compute_drift(q, w)
+        assert np.max(np.abs(g_w - Jdot_w @ w)) <= 1e-6 * (1 + np.abs(g_w).max())
 
 
 def test_rows_stack_in_order():
@@ -86,7 +80,7 @@ def test_rows_stack_in_order():
         ],
     )
     assert cs.m == 2 and cs.kinds == ["plane", "sphere"]
-    assert cs.row_labels == ["tool0:plane", "wrist_1_link:sphere"]
+    assert cs.row_labels == ["tool0: plane", "wrist_1_link: sphere"]
     phi, J, gamma = cs.evaluate(qa, np.ones(6))
     p_wrist = frame_position(robot, "wrist_1_link", qa)
     assert phi[0] == pytest.approx(0.0, abs=1e-12)
@@ -95,14 +89,16 @@ def test_rows_stack_in_order():
     # each constraint alone gives the same rows
     single = ConstraintSet(robot, [FrameConstraint("wrist_1_link", Sphere([0, 0, 0], 0.2))])
     np.testing.assert_allclose(single.evaluate(qa, np.ones(6)).J, J[1:], atol=1e-15)
+    np.testing.assert_allclose(single.evaluate(qa, np.ones(6)).gamma, gamma[1:], atol=1e-15)
 
 
-def test_surface_normals_are_refused_when_singular():
+def test_constraint_refuses_bad_pieces():
     from constrained_control import InvalidConstraint
 
-    s = Sphere([0, 0, 0], 0.5)
-    with pytest.raises(InvalidConstraint, match="centre"):
-        s.evaluate(np.zeros(3), np.zeros(3))
-    c = Cylinder([0, 0, 0], [0, 0, 1], 0.5)
-    with pytest.raises(InvalidConstraint, match="axis"):
-        c.evaluate(np.array([0, 0, 3.0]), np.zeros(3))
+    robot = load_robot(example="ur5")
+    with pytest.raises(InvalidConstraint, match="offset must be 3 finite numbers"):
+        FrameConstraint("tool0", Sphere([0, 0, 0], 1.0), (0.0, 1.0))  # type: ignore[arg-type]
+    with pytest.raises(InvalidConstraint, match="surface must be a Surface"):
+        FrameConstraint("tool0", "sphere")  # type: ignore[arg-type]
+    with pytest.raises(InvalidConstraint, match="no constraint given"):
+        ConstraintSet(robot, [])

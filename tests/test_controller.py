@@ -114,7 +114,7 @@ def test_closed_loop_identities_on_the_nominal_model(spec):
     q[part.p_idx] = sample.x
     q = dyn.solve_omega(q).q
     v = tangent_velocity(dyn, q, sample.xd)
-    before = c.force.integral.copy()
+    before = c.integral.copy()
     lam_meas = np.full(dyn.m, 3.0)
     out = c.step(t, q, v, lam_meas)
     integral = before + (out.lam_d - lam_meas) * c.dt

@@ -266,7 +266,7 @@ PLANE_ZERO_NORMAL = (
 SPEC_CASES = [
     pytest.param(
         ROBOT + CYL.replace('"cylinder"', '"torus"'),
-        ["[[constraint]] #1", "unknown surface", "'torus'", "'cylinder'"],
+        ["[[constraint]] #1", "unknown surface", "'torus'", "cylinder"],
         id="unknown_surface",
     ),
     pytest.param(
@@ -453,14 +453,14 @@ def test_api_negative_sphere_radius() -> None:
     with pytest.raises(InvalidConstraint) as info:
         Sphere(center=[0, 0, 0], radius=-1)
     assert type(info.value) is InvalidConstraint
-    check_message(info.value, "sphere radius", "-1")
+    check_message(info.value, "sphere: key 'radius'", "greater than 0", "-1")
 
 
 def test_api_zero_plane_normal() -> None:
     with pytest.raises(InvalidConstraint) as info:
         Plane([0, 0, 0], [0, 0, 0])
     assert type(info.value) is InvalidConstraint
-    check_message(info.value, "plane normal", "zero vector")
+    check_message(info.value, "plane: key 'normal'", "zero vector")
 
 
 def test_api_unknown_frame(two_link) -> None:

@@ -47,6 +47,8 @@ def test_constraint_drawing_lies_on_the_manifold(kind):
         np.testing.assert_allclose(
             np.linalg.norm(local, axis=1), geom.radius if kind == "sphere" else 0.0, atol=1e-12
         )
+    elif kind == "ellipsoid":  # meshcat's unit sphere stretched by its radii
+        np.testing.assert_allclose(np.linalg.norm(local / geom.radii, axis=1), 1.0, atol=1e-12)
     elif kind == "cylinder":
         np.testing.assert_allclose(np.hypot(local[:, 0], local[:, 2]), geom.radiusTop, atol=1e-12)
         assert np.all(np.abs(local[:, 1]) <= geom.height / 2)

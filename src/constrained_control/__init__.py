@@ -10,23 +10,20 @@ loop) → :mod:`~constrained_control.outputs` and :mod:`~constrained_control.viz
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+from ._cache import configure_numba_cache
+
+configure_numba_cache()  # before any compiled function is defined: cache outside the sources
 
 __version__ = "0.1.0"
 
-from .constraint import (
-    Circle,
+from .constraint import (  # noqa: E402
     ConstraintEvaluation,
     ConstraintSet,
-    Cylinder,
     FrameConstraint,
-    Line,
-    Plane,
-    Point,
-    Sphere,
 )
-from .errors import (
+from .errors import (  # noqa: E402
     ConstrainedControlError,
     FrameNotFound,
     InconsistentInertia,
@@ -50,12 +47,31 @@ from .errors import (
     UnsupportedModel,
     ViewerError,
 )
-from .reduced import ForwardResult, Partition, ReducedDynamics, ReducedTerms
-from .robot import Robot, available_example_robots, load_robot
-from .scenario import Scenario, load_scenario
+from .reduced import ForwardResult, Partition, ReducedDynamics, ReducedTerms  # noqa: E402
+from .robot import Robot, available_example_robots, load_robot  # noqa: E402
+from .scenario import Scenario, load_scenario  # noqa: E402
+from .surfaces import (  # noqa: E402
+    Circle,
+    Cylinder,
+    Line,
+    Plane,
+    Point,
+    Sphere,
+    Surface,
+    SurfaceKeys,
+    SurfaceKind,
+    make_surface,
+    register_surface,
+    registered_kinds,
+)
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from .experiment import Experiment
 
 
-def load_experiment(path: str | Path, **overrides: Any) -> Any:
+def load_experiment(path: str | Path, **overrides: object) -> Experiment:
     """Load a spec and build its closed-loop run.
 
     See :func:`constrained_control.experiment.load_experiment` (imported lazily: the control
@@ -100,6 +116,9 @@ __all__ = [
     "SpecError",
     "Sphere",
     "StateError",
+    "Surface",
+    "SurfaceKeys",
+    "SurfaceKind",
     "TooManyConstraints",
     "UnknownExampleRobot",
     "UnsupportedModel",
@@ -109,4 +128,7 @@ __all__ = [
     "load_experiment",
     "load_robot",
     "load_scenario",
+    "make_surface",
+    "register_surface",
+    "registered_kinds",
 ]

@@ -1,321 +1,411 @@
-r"""Constraint layer: holonomic constraints Φ(q) = 0 on the origins of robot frames.
+r"""Constraint layer: holonomic constraints Φ(q) = 0 on points of robot frames.
 
-Each constraint holds one frame's origin p(q) ∈ ℝ³ to a surface or curve given by
-h(p) = 0, where every row of h is a **signed distance in metres with a unit-length
-gradient** (DESIGN §2). The Lagrange multiplier λ of a row is then the force [N] that the
-surface exerts on the robot along that row's normal, and a desired contact force is simply
-λd. Several constraints stack their rows in order.
+Each constraint holds one point of one frame — its origin, or a tool point ``offset`` in the
+frame's own axes — on a surface h(p) = 0 of a registered kind
+(:mod:`constrained_control.surfaces`), every row a **signed distance in metres with a
+unit-length gradient** (DESIGN §2). The Lagrange multiplier λ of a row is then the force [N]
+that the surface exerts on the robot along that row's normal. Constraints stack their rows in
+order.
 
-For Φ = h(p(q)) the module computes (DESIGN §2)
+For Φ = h(p(q)) the module computes
 
 .. math::
 
-    J = \nabla h^\top J_p, \qquad
-    \dot J = \nabla h^\top \dot J_p + (\nabla^2 h\,\dot p)^\top J_p, \qquad
-    \gamma = \dot J v = \nabla h^\top a_0 + \dot p^\top \nabla^2 h\,\dot p,
+    J = N J_p, \qquad \dot J = N \dot J_p + H J_p, \qquad
+    \gamma = \dot J v = N a_0 + H \dot p,
 
-with :math:`J_p` the LOCAL_WORLD_ALIGNED linear frame Jacobian, :math:`\dot p = J_p v` and
-:math:`a_0 = \dot J_p v` the frame's classical acceleration at q̈ = 0, so that
-:math:`\ddot\Phi = J\ddot q + \gamma` (the second line of eq. (1) differentiated twice).
+with N = ∇hᵀ, H = (∇²h ṗ)ᵀ from the surface, :math:`J_p` the point's Jacobian (world axes),
+:math:`\dot p = J_p v` and :math:`a_0` the point's classical acceleration at q̈ = 0, so that
+:math:`\ddot\Phi = J\ddot q + \gamma`. For a point r = R·offset away from the frame origin
+(frame rotation R, LOCAL_WORLD_ALIGNED frame Jacobian :math:`[J_v; J_\omega]`, ω = J_ω v):
+
+.. math::
+
+    J_p = J_v - [r]_\times J_\omega, \qquad
+    \dot J_p = \dot J_v - [\omega\times r]_\times J_\omega - [r]_\times \dot J_\omega, \qquad
+    a_0 = a_v + \alpha\times r + \omega\times(\omega\times r).
+
+The compiled functions here are the only implementation; :class:`ConstraintSet` calls them
+through the compiled loop (:mod:`constrained_control.compiled`), and so do the reduced model,
+the controller and the truth plant.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import ClassVar, NamedTuple
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from .errors import InvalidConstraint, StateError
+from .layout import allocate, take, take2
 from .robot import Robot
+from .surfaces import (
+    MAX_ROWS,
+    NPRM,
+    Circle,
+    Cylinder,
+    Line,
+    Plane,
+    Point,
+    Sphere,
+    Surface,
+    SurfaceTerms,
+    singular_point_error,
+)
+
+__all__ = [
+    "Circle",
+    "ConstraintEvaluation",
+    "ConstraintModelArrays",
+    "ConstraintSet",
+    "ConstraintTerms",
+    "ConstraintWork",
+    "Cylinder",
+    "FrameConstraint",
+    "Line",
+    "Plane",
+    "Point",
+    "Sphere",
+    "Surface",
+    "SurfaceTerms",
+    "check_state",
+]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_IDENTITY3 = np.eye(3)
-_IDENTITY3.setflags(write=False)
-_ZERO_ROWS = {k: np.zeros((k, 3)) for k in (1, 2, 3)}
-_ZERO3 = np.zeros(3)
-_ZERO3.setflags(write=False)
-for _z in _ZERO_ROWS.values():
-    _z.setflags(write=False)
+
+#: What a row evaluation computes (the ``mode`` of the compiled functions).
+MODE_PHI = 0  #: Φ only (forward kinematics at q)
+MODE_JACOBIAN = 1  #: Φ and J
+MODE_TERMS = 2  #: Φ, J, J̇ and γ = J̇ v (frame Jacobians and their time variation at (q, v))
+MODE_DRIFT = 3  #: γ only, at any velocity (frame velocity and acceleration at q̈ = 0)
+MODE_DYNAMICS = 4  #: Φ, J and γ from the joint-level kinematics of the truth plant
 
 
-class SurfaceTerms(NamedTuple):
-    """A surface's rows evaluated at a point.
+# ------------------------------------------------------------------------------ layouts
+class ConstraintModelArrays(NamedTuple):
+    """The constant arrays of a stacked constraint (k constraints, m rows, n joints).
 
     Attributes:
-        h: Signed distances (k,) [m].
-        N: Unit gradients ∇hᵀ, one row each (k, 3) [-].
-        Hpdot: Rows (∇²h ṗ)ᵀ (k, 3) [1/s].
+        kinds: (k,) registry index of each constraint's surface kind.
+        rows: (k,) rows of each constraint.
+        start: (k + 1,) first row of each constraint (and m at the end).
+        support: (k, n) 1 where joint j moves constraint c's frame, else 0.
+        prm: (k, NPRM) the surfaces' parameters.
+        offset: (k, 3) [m] the constrained point in the frame's own axes.
+        local_point: (k, 3) [m] the constrained point in its parent joint's frame.
     """
 
+    kinds: np.ndarray
+    rows: np.ndarray
+    start: np.ndarray
+    support: np.ndarray
+    prm: np.ndarray
+    offset: np.ndarray
+    local_point: np.ndarray
+
+
+class ConstraintWork(NamedTuple):
+    """The work arrays of one constraint evaluation.
+
+    Attributes:
+        phi: (m,) Φ [m].
+        J: (m, n) ∂Φ/∂q.
+        Jdot: (m, n) dJ/dt along v [1/s].
+        gamma: (m,) J̇ v [m/s²].
+        normals: (m, 3) unit row gradients ∇hᵀ (the world direction of each row's force).
+        points: (k, 3) [m] the constrained points.
+        h, N, H: (3,), (3, 3), (3, 3) one surface's rows (scratch).
+        p, pdot, acc: (3,) the current point, its velocity and classical acceleration.
+        Jp, dJp: (3, n) the current point's Jacobian and its time derivative.
+        scratch: (8,) more scratch; ``scratch[7]`` holds the failing constraint's index.
+    """
+
+    phi: np.ndarray
+    J: np.ndarray
+    Jdot: np.ndarray
+    gamma: np.ndarray
+    normals: np.ndarray
+    points: np.ndarray
     h: np.ndarray
     N: np.ndarray
-    Hpdot: np.ndarray
+    H: np.ndarray
+    p: np.ndarray
+    pdot: np.ndarray
+    acc: np.ndarray
+    Jp: np.ndarray
+    dJp: np.ndarray
+    scratch: np.ndarray
 
 
-def _vector3(value: Sequence[float], what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).reshape(-1)
-    if arr.shape != (3,):
-        raise InvalidConstraint(f"{what} must have 3 components, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidConstraint(f"{what} must be finite, got {arr.tolist()}")
-    return arr
+@njit(cache=True, inline="always", error_model="numpy")
+def constraint_model(ci, cf, oi, of, k, m, n):
+    """Views of a stacked constraint's constants in (ci, cf) from offsets (oi, of).
 
-
-def _unit(value: Sequence[float], what: str) -> np.ndarray:
-    arr = _vector3(value, what)
-    norm = float(np.linalg.norm(arr))
-    if norm < 1e-12:
-        raise InvalidConstraint(f"{what} is the zero vector; give a nonzero direction")
-    return arr / norm
-
-
-def _positive(value: float, what: str) -> float:
-    x = float(value)
-    if not np.isfinite(x) or x <= 0.0:
-        raise InvalidConstraint(f"{what} must be a positive number of metres, got {value}")
-    return x
-
-
-def _orthonormal_complement(a: np.ndarray) -> np.ndarray:
-    """Two unit vectors (2, 3) orthogonal to unit ``a`` and to each other."""
-    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
-    e1 = np.cross(a, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-    return np.vstack([e1, e2])
-
-
-def _radial(
-    p: np.ndarray,
-    center: tuple[float, float, float],
-    axis: tuple[float, float, float],
-    pdot: np.ndarray,
-    what: str,
-) -> tuple[float, float, list[float], list[float]]:
-    """About the line through ``center`` along unit ``axis``: the axial distance a·(p − c),
-    the radial distance ρ = ‖P (p − c)‖, its unit gradient u and (∇²ρ) ṗ = (P ṗ − u (u·ṗ))/ρ.
-
-    Plain-float arithmetic: on 3-vectors it is several times cheaper than numpy calls.
+    Returns:
+        (ConstraintModelArrays, oi, of) with the offsets after it.
     """
-    a0, a1, a2 = axis
-    x, y, z = p.tolist()
-    d0, d1, d2 = x - center[0], y - center[1], z - center[2]
-    da = a0 * d0 + a1 * d1 + a2 * d2
-    w0, w1, w2 = d0 - a0 * da, d1 - a1 * da, d2 - a2 * da
-    rho = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    if rho < 1e-9:
-        raise InvalidConstraint(
-            f"the frame is on the {what}, where the distance has no gradient; "
-            "start the robot away from it"
+    kinds, oi = take(ci, oi, k)
+    rows, oi = take(ci, oi, k)
+    start, oi = take(ci, oi, k + 1)
+    support, oi = take2(ci, oi, k, n)
+    prm, of = take2(cf, of, k, NPRM)
+    offset, of = take2(cf, of, k, 3)
+    local_point, of = take2(cf, of, k, 3)
+    return ConstraintModelArrays(kinds, rows, start, support, prm, offset, local_point), oi, of
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def constraint_work(w, ow, k, m, n):
+    """Views of one constraint evaluation's work arrays in w from offset ow.
+
+    Returns:
+        (ConstraintWork, ow) with the offset after it.
+    """
+    phi, ow = take(w, ow, m)
+    J, ow = take2(w, ow, m, n)
+    Jdot, ow = take2(w, ow, m, n)
+    gamma, ow = take(w, ow, m)
+    normals, ow = take2(w, ow, m, 3)
+    points, ow = take2(w, ow, k, 3)
+    h, ow = take(w, ow, MAX_ROWS)
+    N, ow = take2(w, ow, MAX_ROWS, 3)
+    H, ow = take2(w, ow, MAX_ROWS, 3)
+    p, ow = take(w, ow, 3)
+    pdot, ow = take(w, ow, 3)
+    acc, ow = take(w, ow, 3)
+    Jp, ow = take2(w, ow, 3, n)
+    dJp, ow = take2(w, ow, 3, n)
+    scratch, ow = take(w, ow, 8)
+    work = ConstraintWork(
+        phi, J, Jdot, gamma, normals, points, h, N, H, p, pdot, acc, Jp, dJp, scratch
+    )
+    return work, ow
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _constraint_set_layout(ci, cf, w):
+    """The layout of a :class:`ConstraintSet`'s own evaluation (header k, m, n)."""
+    k, m, n = ci[0], ci[1], ci[2]
+    cm, oi, of = constraint_model(ci, cf, 3, 0, k, m, n)
+    cw, ow = constraint_work(w, 0, k, m, n)
+    return (cm, cw), oi, of, ow
+
+
+# ------------------------------------------------------------------- compiled kinematics
+@njit(cache=True, inline="always", error_model="numpy")
+def _cross(a0, a1, a2, b0, b1, b2):
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def frame_point(mode, c, v, H4, J6, dJ6, A6, V6, offset, cw):
+    r"""Kinematics of constraint c's point from its frame's (LOCAL_WORLD_ALIGNED) kinematics.
+
+    Inputs are stacked per constraint: ``H4`` (4k, 4) frame placements, ``J6``/``dJ6``
+    (6k, n) frame Jacobians and their time variation, ``A6``/``V6`` (6k,) classical
+    accelerations at q̈ = 0 and velocities. Writes ``cw.p`` and, by mode, ``cw.Jp``
+    (J_p = J_v − [r]× J_ω), ``cw.pdot`` and ``cw.dJp`` (MODE_TERMS:
+    J̇_p = J̇_v − [ω×r]× J_ω − [r]× J̇_ω) or ``cw.pdot`` and ``cw.acc`` (MODE_DRIFT:
+    a0 = a_v + α×r + ω×(ω×r)), with r = R·offset.
+    """
+    b4 = 4 * c
+    r0 = H4[b4, 0] * offset[0] + H4[b4, 1] * offset[1] + H4[b4, 2] * offset[2]
+    r1 = H4[b4 + 1, 0] * offset[0] + H4[b4 + 1, 1] * offset[1] + H4[b4 + 1, 2] * offset[2]
+    r2 = H4[b4 + 2, 0] * offset[0] + H4[b4 + 2, 1] * offset[1] + H4[b4 + 2, 2] * offset[2]
+    cw.p[0] = H4[b4, 3] + r0
+    cw.p[1] = H4[b4 + 1, 3] + r1
+    cw.p[2] = H4[b4 + 2, 3] + r2
+    n = cw.Jp.shape[1]
+    if mode == MODE_PHI:
+        for i in range(3):
+            cw.pdot[i] = 0.0
+        return
+    if mode == MODE_DRIFT:
+        b6 = 6 * c
+        w0, w1, w2 = V6[b6 + 3], V6[b6 + 4], V6[b6 + 5]
+        x0, x1, x2 = _cross(w0, w1, w2, r0, r1, r2)  # ω × r
+        cw.pdot[0] = V6[b6] + x0
+        cw.pdot[1] = V6[b6 + 1] + x1
+        cw.pdot[2] = V6[b6 + 2] + x2
+        y0, y1, y2 = _cross(A6[b6 + 3], A6[b6 + 4], A6[b6 + 5], r0, r1, r2)  # α × r
+        z0, z1, z2 = _cross(w0, w1, w2, x0, x1, x2)  # ω × (ω × r)
+        cw.acc[0] = A6[b6] + y0 + z0
+        cw.acc[1] = A6[b6 + 1] + y1 + z1
+        cw.acc[2] = A6[b6 + 2] + y2 + z2
+        return
+    b6 = 6 * c
+    for j in range(n):  # J_p = J_v − r × J_ω (column by column)
+        a0, a1, a2 = J6[b6 + 3, j], J6[b6 + 4, j], J6[b6 + 5, j]
+        x0, x1, x2 = _cross(r0, r1, r2, a0, a1, a2)
+        cw.Jp[0, j] = J6[b6, j] - x0
+        cw.Jp[1, j] = J6[b6 + 1, j] - x1
+        cw.Jp[2, j] = J6[b6 + 2, j] - x2
+    if mode == MODE_JACOBIAN:
+        for i in range(3):
+            cw.pdot[i] = 0.0
+        return
+    # MODE_TERMS: ω = J_ω v, ṙ = ω × r
+    w0 = 0.0
+    w1 = 0.0
+    w2 = 0.0
+    for j in range(n):
+        w0 += J6[b6 + 3, j] * v[j]
+        w1 += J6[b6 + 4, j] * v[j]
+        w2 += J6[b6 + 5, j] * v[j]
+    d0, d1, d2 = _cross(w0, w1, w2, r0, r1, r2)
+    for i in range(3):
+        acc = 0.0
+        for j in range(n):
+            acc += cw.Jp[i, j] * v[j]
+        cw.pdot[i] = acc
+    for j in range(n):
+        a0, a1, a2 = J6[b6 + 3, j], J6[b6 + 4, j], J6[b6 + 5, j]
+        e0, e1, e2 = dJ6[b6 + 3, j], dJ6[b6 + 4, j], dJ6[b6 + 5, j]
+        x0, x1, x2 = _cross(d0, d1, d2, a0, a1, a2)
+        y0, y1, y2 = _cross(r0, r1, r2, e0, e1, e2)
+        cw.dJp[0, j] = dJ6[b6, j] - x0 - y0
+        cw.dJp[1, j] = dJ6[b6 + 1, j] - x1 - y1
+        cw.dJp[2, j] = dJ6[b6 + 2, j] - x2 - y2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def joint_point(c, v, oMi_p, oMi_R, v6, a6, Jw, support, local_point, cw):
+    r"""Kinematics of constraint c's point from its parent joint's kinematics (truth plant).
+
+    From ``pin.computeAllTerms``: the joint placement (``oMi_p`` (3k,), ``oMi_R`` (3k, 3)),
+    its local spatial velocity and bias acceleration at q̈ = 0 (``v6``, ``a6`` (6k,):
+    linear then angular, joint axes), and the world joint Jacobians ``Jw`` (6, n, Pinocchio's
+    WORLD convention: the linear rows are the velocity of the body point at the world
+    origin). With the point at :math:`r` in the joint's frame, :math:`p = p_i + R_i r`:
+
+    .. math::
+
+        J_p = (J_v - [p]_\times J_\omega)\,\mathrm{diag}(\text{support}), \qquad
+        a_0 = R_i\,(a + \alpha\times r + \omega\times(v + \omega\times r)).
+
+    Writes ``cw.p``, ``cw.Jp``, ``cw.pdot`` and ``cw.acc``.
+    """
+    b3 = 3 * c
+    b6 = 6 * c
+    rl0, rl1, rl2 = local_point[0], local_point[1], local_point[2]
+    for i in range(3):
+        cw.p[i] = (
+            oMi_p[b3 + i] + oMi_R[b3 + i, 0] * rl0 + oMi_R[b3 + i, 1] * rl1 + oMi_R[b3 + i, 2] * rl2
         )
-    u0, u1, u2 = w0 / rho, w1 / rho, w2 / rho
-    b0, b1, b2 = pdot.tolist()
-    pa = a0 * b0 + a1 * b1 + a2 * b2
-    s = u0 * b0 + u1 * b1 + u2 * b2
-    hp = [
-        (b0 - a0 * pa - u0 * s) / rho,
-        (b1 - a1 * pa - u1 * s) / rho,
-        (b2 - a2 * pa - u2 * s) / rho,
-    ]
-    return da, rho, [u0, u1, u2], hp
+    p0, p1, p2 = cw.p[0], cw.p[1], cw.p[2]
+    n = Jw.shape[1]
+    for j in range(n):
+        if support[j] == 0:
+            cw.Jp[0, j] = 0.0
+            cw.Jp[1, j] = 0.0
+            cw.Jp[2, j] = 0.0
+            continue
+        x0, x1, x2 = _cross(p0, p1, p2, Jw[3, j], Jw[4, j], Jw[5, j])
+        cw.Jp[0, j] = Jw[0, j] - x0
+        cw.Jp[1, j] = Jw[1, j] - x1
+        cw.Jp[2, j] = Jw[2, j] - x2
+    for i in range(3):
+        acc = 0.0
+        for j in range(n):
+            acc += cw.Jp[i, j] * v[j]
+        cw.pdot[i] = acc
+    vw0, vw1, vw2 = v6[b6 + 3], v6[b6 + 4], v6[b6 + 5]
+    x0, x1, x2 = _cross(vw0, vw1, vw2, rl0, rl1, rl2)
+    u0, u1, u2 = v6[b6] + x0, v6[b6 + 1] + x1, v6[b6 + 2] + x2  # local velocity of the point
+    y0, y1, y2 = _cross(a6[b6 + 3], a6[b6 + 4], a6[b6 + 5], rl0, rl1, rl2)
+    z0, z1, z2 = _cross(vw0, vw1, vw2, u0, u1, u2)
+    l0, l1, l2 = a6[b6] + y0 + z0, a6[b6 + 1] + y1 + z1, a6[b6 + 2] + y2 + z2
+    for i in range(3):
+        cw.acc[i] = oMi_R[b3 + i, 0] * l0 + oMi_R[b3 + i, 1] * l1 + oMi_R[b3 + i, 2] * l2
 
 
-@dataclass(frozen=True)
-class Plane:
-    """Plane through ``point`` with normal ``normal``: one row n·(p − p0) [m]."""
+@njit(cache=True, inline="always", error_model="numpy")
+def write_rows(mode, c, v, cm, cw):
+    """Constraint c's rows of Φ, J, J̇, γ and the normals from the surface terms in cw.
 
-    point: np.ndarray
-    normal: np.ndarray
-    _N: np.ndarray = field(repr=False, compare=False)
-    kind: ClassVar[str] = "plane"
-    rows: ClassVar[int] = 1
-    linear: ClassVar[bool] = True
-
-    def __init__(self, point: Sequence[float], normal: Sequence[float]) -> None:
-        object.__setattr__(self, "point", _vector3(point, "plane point"))
-        object.__setattr__(self, "normal", _unit(normal, "plane normal"))
-        object.__setattr__(self, "_N", self.normal[None, :].copy())
-
-    def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
-        """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        h = np.array([self.normal @ (p - self.point)])
-        return SurfaceTerms(h, self._N, _ZERO_ROWS[1])
-
-
-@dataclass(frozen=True)
-class Sphere:
-    """Sphere of ``radius`` about ``center``: one row ‖p − c‖ − r [m]."""
-
-    center: np.ndarray
-    radius: float
-    _c: tuple[float, float, float] = field(repr=False, compare=False)
-    kind: ClassVar[str] = "sphere"
-    rows: ClassVar[int] = 1
-    linear: ClassVar[bool] = False
-
-    def __init__(self, center: Sequence[float], radius: float) -> None:
-        object.__setattr__(self, "center", _vector3(center, "sphere center"))
-        object.__setattr__(self, "radius", _positive(radius, "sphere radius"))
-        object.__setattr__(self, "_c", tuple(self.center.tolist()))
-
-    def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
-        """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        # plain floats: 3-vectors cost less in Python arithmetic than in numpy calls
-        c0, c1, c2 = self._c
-        x, y, z = p.tolist()
-        d0, d1, d2 = x - c0, y - c1, z - c2
-        rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        if rho < 1e-9:
-            raise InvalidConstraint(
-                "the frame is on the sphere's centre, where the distance has no gradient; "
-                "start the robot away from it"
+    J = N J_p; J̇ = N J̇_p + H J_p (MODE_TERMS, with γ = J̇ v); γ = N a0 + H ṗ (MODE_DRIFT,
+    MODE_DYNAMICS). MODE_DRIFT writes only γ.
+    """
+    r0 = cm.start[c]
+    k = cm.rows[c]
+    n = cw.J.shape[1]
+    for i in range(3):
+        cw.points[c, i] = cw.p[i]
+    for r in range(k):
+        row = r0 + r
+        if mode in (MODE_DRIFT, MODE_DYNAMICS):
+            g = 0.0
+            for i in range(3):
+                g += cw.N[r, i] * cw.acc[i] + cw.H[r, i] * cw.pdot[i]
+            cw.gamma[row] = g
+            if mode == MODE_DRIFT:
+                continue
+        cw.phi[row] = cw.h[r]
+        for i in range(3):
+            cw.normals[row, i] = cw.N[r, i]
+        if mode == MODE_PHI:
+            continue
+        for j in range(n):
+            cw.J[row, j] = (
+                cw.N[r, 0] * cw.Jp[0, j] + cw.N[r, 1] * cw.Jp[1, j] + cw.N[r, 2] * cw.Jp[2, j]
             )
-        u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
-        a, b, c = pdot.tolist()
-        s = u0 * a + u1 * b + u2 * c
-        hp = [(a - u0 * s) / rho, (b - u1 * s) / rho, (c - u2 * s) / rho]
-        return SurfaceTerms(np.array([rho - self.radius]), np.array([[u0, u1, u2]]), np.array([hp]))
+        if mode != MODE_TERMS:
+            continue
+        g = 0.0
+        for j in range(n):
+            d = 0.0
+            for i in range(3):
+                d += cw.N[r, i] * cw.dJp[i, j] + cw.H[r, i] * cw.Jp[i, j]
+            cw.Jdot[row, j] = d
+            g += d * v[j]
+        cw.gamma[row] = g
 
 
-@dataclass(frozen=True)
-class Cylinder:
-    """Infinite cylinder of ``radius`` about the axis through ``center`` along ``axis``.
-
-    One row: distance to the axis − r [m].
-    """
-
-    center: np.ndarray
-    axis: np.ndarray
-    radius: float
-    _c: tuple[float, float, float] = field(repr=False, compare=False)
-    _a: tuple[float, float, float] = field(repr=False, compare=False)
-    kind: ClassVar[str] = "cylinder"
-    rows: ClassVar[int] = 1
-    linear: ClassVar[bool] = False
-
-    def __init__(self, center: Sequence[float], axis: Sequence[float], radius: float) -> None:
-        object.__setattr__(self, "center", _vector3(center, "cylinder center"))
-        object.__setattr__(self, "axis", _unit(axis, "cylinder axis"))
-        object.__setattr__(self, "radius", _positive(radius, "cylinder radius"))
-        object.__setattr__(self, "_c", tuple(self.center.tolist()))
-        object.__setattr__(self, "_a", tuple(self.axis.tolist()))
-
-    def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
-        """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        _, rho, u, hp = _radial(p, self._c, self._a, pdot, "cylinder's axis")
-        return SurfaceTerms(np.array([rho - self.radius]), np.array([u]), np.array([hp]))
-
-
-@dataclass(frozen=True)
-class Circle:
-    """Circle of ``radius`` about ``center`` in the plane of unit ``normal``.
-
-    Two rows: the distance to the circle's plane n·(p − c), then the radial distance in
-    that plane minus r [m].
-    """
-
-    center: np.ndarray
-    normal: np.ndarray
-    radius: float
-    _c: tuple[float, float, float] = field(repr=False, compare=False)
-    _n: tuple[float, float, float] = field(repr=False, compare=False)
-    kind: ClassVar[str] = "circle"
-    rows: ClassVar[int] = 2
-    linear: ClassVar[bool] = False
-
-    def __init__(self, center: Sequence[float], normal: Sequence[float], radius: float) -> None:
-        object.__setattr__(self, "center", _vector3(center, "circle center"))
-        object.__setattr__(self, "normal", _unit(normal, "circle normal"))
-        object.__setattr__(self, "radius", _positive(radius, "circle radius"))
-        object.__setattr__(self, "_c", tuple(self.center.tolist()))
-        object.__setattr__(self, "_n", tuple(self.normal.tolist()))
-
-    def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
-        """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        dn, rho, u, hp = _radial(p, self._c, self._n, pdot, "circle's axis")
-        return SurfaceTerms(
-            np.array([dn, rho - self.radius]),
-            np.array([self._n, u]),
-            np.array([[0.0, 0.0, 0.0], hp]),
-        )
-
-
-@dataclass(frozen=True)
-class Line:
-    """Straight line through ``point`` along ``direction``.
-
-    Two rows: the distances e1·(p − p0), e2·(p − p0) along two orthonormal directions
-    perpendicular to the line [m].
-    """
-
-    point: np.ndarray
-    direction: np.ndarray
-    _E: np.ndarray = field(repr=False, compare=False)
-    kind: ClassVar[str] = "line"
-    rows: ClassVar[int] = 2
-    linear: ClassVar[bool] = True
-
-    def __init__(self, point: Sequence[float], direction: Sequence[float]) -> None:
-        object.__setattr__(self, "point", _vector3(point, "line point"))
-        object.__setattr__(self, "direction", _unit(direction, "line direction"))
-        object.__setattr__(self, "_E", _orthonormal_complement(self.direction))
-
-    @property
-    def normals(self) -> np.ndarray:
-        """The two row directions e1, e2 (2, 3)."""
-        return _orthonormal_complement(self.direction)
-
-    def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
-        """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        E = self._E
-        return SurfaceTerms(E @ (p - self.point), E, _ZERO_ROWS[2])
-
-
-@dataclass(frozen=True)
-class Point:
-    """A fixed point ``point``: three rows p − p0 in world axes [m]."""
-
-    point: np.ndarray
-    kind: ClassVar[str] = "point"
-    rows: ClassVar[int] = 3
-    linear: ClassVar[bool] = True
-
-    def __init__(self, point: Sequence[float]) -> None:
-        object.__setattr__(self, "point", _vector3(point, "point"))
-
-    def evaluate(self, p: np.ndarray, pdot: np.ndarray) -> SurfaceTerms:
-        """Return h, ∇hᵀ and (∇²h ṗ)ᵀ at the point ``p`` moving at ``pdot``."""
-        return SurfaceTerms(p - self.point, _IDENTITY3, _ZERO_ROWS[3])
-
-
-Surface = Plane | Sphere | Cylinder | Circle | Line | Point
-
-#: Surface kinds by their spec name.
-SURFACES: dict[str, type] = {
-    cls.kind: cls for cls in (Plane, Sphere, Cylinder, Circle, Line, Point)
-}
-
-
+# --------------------------------------------------------------------------- Python API
 @dataclass(frozen=True)
 class FrameConstraint:
-    """One surface holding the origin of one frame.
+    """One surface holding one point of one frame.
 
     Attributes:
         frame: Name of the constrained frame.
-        surface: The surface (:class:`Plane`, :class:`Sphere` ...).
+        surface: The surface (:func:`Plane`, :func:`Sphere` ... or any registered kind).
+        offset: The constrained point in the frame's own axes [m] (the tool point); the
+            frame's origin by default.
     """
 
     frame: str
     surface: Surface
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.surface, Surface):
+            raise InvalidConstraint(
+                f"constraint on {self.frame!r}: surface must be a Surface (Plane, Sphere ... "
+                f"or make_surface(kind, ...)), got {type(self.surface).__name__}"
+            )
+        off = np.asarray(self.offset, dtype=float).reshape(-1)
+        if off.shape != (3,) or not np.all(np.isfinite(off)):
+            raise InvalidConstraint(
+                f"constraint on {self.frame!r}: offset must be 3 finite numbers [m], "
+                f"got {np.asarray(self.offset).tolist()}"
+            )
+        object.__setattr__(self, "offset", tuple(float(x) for x in off))
 
     @property
     def rows(self) -> int:
         """Number of rows of Φ this constraint contributes."""
         return self.surface.rows
+
+    @property
+    def label(self) -> str:
+        """``"frame: kind"`` (with the offset when there is one)."""
+        off = "" if not any(self.offset) else f" (offset {list(self.offset)})"
+        return f"{self.frame}: {self.surface.kind}{off}"
 
 
 class ConstraintEvaluation(NamedTuple):
@@ -334,14 +424,14 @@ class ConstraintEvaluation(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class ConstraintTerms:
-    """Everything the reduction needs of the constraint at one state.
+    """Everything the reduction needs of the constraint at one state (copies).
 
     Attributes:
         phi: Φ(q) (m,) [m].
         J: ∂Φ/∂q (m, nv).
         Jdot: dJ/dt along v (m, nv) [1/s].
         gamma: J̇ v (m,) [m/s²].
-        positions: Origins of the constrained frames, one row each (k, 3) [m].
+        positions: The constrained points, one row each (k, 3) [m].
         normals: Unit row gradients ∇hᵀ (m, 3): the world direction of each row's force.
     """
 
@@ -353,8 +443,81 @@ class ConstraintTerms:
     normals: np.ndarray
 
 
+class FrameInputs:
+    """Gathers the frame kinematics the compiled row functions read, from a Pinocchio Data.
+
+    For one constraint the arrays Pinocchio returns are passed as they are; for several they
+    are stacked into preallocated buffers (4k × 4, 6k × n, 6k).
+    """
+
+    def __init__(self, model: pin.Model, frame_ids: Sequence[int]) -> None:
+        self.model = model
+        self.frame_ids = tuple(int(f) for f in frame_ids)
+        k, n = len(self.frame_ids), model.nv
+        self.single = k == 1
+        self.H4 = np.zeros((4 * k, 4))
+        self.J6 = np.zeros((6 * k, n))
+        self.dJ6 = np.zeros((6 * k, n))
+        self.A6 = np.zeros(6 * k)
+        self.V6 = np.zeros(6 * k)
+
+    def placements(self, data: pin.Data) -> np.ndarray:
+        """(4k, 4) frame placements (forward kinematics must be in ``data``)."""
+        model = self.model
+        if self.single:
+            return pin.updateFramePlacement(model, data, self.frame_ids[0]).homogeneous
+        H = self.H4
+        for i, fid in enumerate(self.frame_ids):
+            H[4 * i : 4 * i + 4] = pin.updateFramePlacement(model, data, fid).homogeneous
+        return H
+
+    def jacobians(self, data: pin.Data) -> np.ndarray:
+        """(6k, n) LOCAL_WORLD_ALIGNED frame Jacobians (joint Jacobians must be in ``data``)."""
+        model = self.model
+        if self.single:
+            return pin.getFrameJacobian(model, data, self.frame_ids[0], _LWA)
+        J = self.J6
+        for i, fid in enumerate(self.frame_ids):
+            J[6 * i : 6 * i + 6] = pin.getFrameJacobian(model, data, fid, _LWA)
+        return J
+
+    def jacobian_rates(self, data: pin.Data) -> np.ndarray:
+        """(6k, n) their time variation (``computeJointJacobiansTimeVariation`` first)."""
+        model = self.model
+        if self.single:
+            return pin.getFrameJacobianTimeVariation(model, data, self.frame_ids[0], _LWA)
+        J = self.dJ6
+        for i, fid in enumerate(self.frame_ids):
+            J[6 * i : 6 * i + 6] = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
+        return J
+
+    def motions(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
+        """(A6, V6): classical accelerations and velocities (6k,) (second-order kinematics)."""
+        model = self.model
+        if self.single:
+            fid = self.frame_ids[0]
+            return (
+                pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector,
+                pin.getFrameVelocity(model, data, fid, _LWA).vector,
+            )
+        A, V = self.A6, self.V6
+        for i, fid in enumerate(self.frame_ids):
+            A[6 * i : 6 * i + 6] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).vector
+            V[6 * i : 6 * i + 6] = pin.getFrameVelocity(model, data, fid, _LWA).vector
+        return A, V
+
+
+_EMPTY1 = np.zeros(0)
+_EMPTY2 = np.zeros((0, 0))
+
+
 class ConstraintSet:
     """The stacked constraint Φ(q) = 0 of a robot (rows in the order given).
+
+    Owns the constant arrays of the constraint (its *model*, :attr:`model_arrays`) and, for
+    its own evaluation methods, a Pinocchio ``Data`` and work arrays. Other stages (the
+    reduced model, the controller, the plant) copy the constants into their own packed
+    arrays with :meth:`fill_model` and evaluate the rows with their own Data.
 
     Args:
         robot: The robot whose frames are constrained.
@@ -362,145 +525,115 @@ class ConstraintSet:
 
     Raises:
         FrameNotFound: A constraint names a frame the model does not have.
-        InvalidConstraint: No constraint given.
+        InvalidConstraint: No constraint given, or a constraint that is not a
+            :class:`FrameConstraint`.
     """
 
     def __init__(self, robot: Robot, constraints: Sequence[FrameConstraint]) -> None:
+        from . import compiled
+
         if not constraints:
             raise InvalidConstraint("no constraint given; add at least one [[constraint]]")
+        for c in constraints:
+            if not isinstance(c, FrameConstraint):
+                raise InvalidConstraint(
+                    f"constraints must be FrameConstraint objects, got {type(c).__name__}"
+                )
         self.robot = robot
         self.constraints = tuple(constraints)
         self.frame_ids = [robot.frame_id(c.frame) for c in self.constraints]
+        self.k = len(self.constraints)
         self.m = sum(c.rows for c in self.constraints)
+        self.n = robot.nv
+        self._kernels = compiled.loop()
+        packed = allocate(_constraint_set_layout, [self.k, self.m, self.n], work=True)
+        self._packed = packed
+        self.model_arrays: ConstraintModelArrays = packed.views[0]
+        self._work: ConstraintWork = packed.views[1]
+        self.fill_model(self.model_arrays)
         self._data = robot.model.createData()
+        self._frames = FrameInputs(robot.model, self.frame_ids)
 
+    def __repr__(self) -> str:
+        return f"ConstraintSet({self.robot.name}: {'; '.join(self.labels)}, m = {self.m})"
+
+    # ------------------------------------------------------------------ description
     @property
     def kinds(self) -> list[str]:
         """Surface kind of each constraint."""
         return [c.surface.kind for c in self.constraints]
 
     @property
+    def labels(self) -> list[str]:
+        """``"frame: kind"`` of each constraint."""
+        return [c.label for c in self.constraints]
+
+    @property
     def row_labels(self) -> list[str]:
-        """A label per row, ``"frame:kind[i]"``."""
+        """A label per row, ``"frame: kind"`` (``"frame: kind[i]"`` for multi-row surfaces)."""
         labels = []
         for c in self.constraints:
             for i in range(c.rows):
                 suffix = f"[{i}]" if c.rows > 1 else ""
-                labels.append(f"{c.frame}:{c.surface.kind}{suffix}")
+                labels.append(f"{c.frame}: {c.surface.kind}{suffix}")
         return labels
 
-    def compute_terms(self, data: pin.Data, v: np.ndarray) -> ConstraintTerms:
-        """Compute Φ, J, J̇ and γ from kinematics already in ``data``.
-
-        ``data`` must hold ``pin.computeJointJacobiansTimeVariation(model, data, q, v)``
-        for the same (q, v); this lets one owner of the Data compute kinematics once.
-
-        Args:
-            data: Pinocchio data with joint Jacobians and their time variation.
-            v: Joint velocity (nv,) [rad/s].
-
-        Returns:
-            The :class:`ConstraintTerms` at the state.
-        """
-        model = self.robot.model
-        if len(self.constraints) == 1:
-            c, fid = self.constraints[0], self.frame_ids[0]
-            p = pin.updateFramePlacement(model, data, fid).translation
-            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-            dJp = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
-            terms = c.surface.evaluate(p, Jp @ v)
-            J = terms.N @ Jp
-            Jdot = terms.N @ dJp
-            if not c.surface.linear:
-                Jdot += terms.Hpdot @ Jp
-            return ConstraintTerms(terms.h, J, Jdot, Jdot @ v, p[None, :], terms.N)
-        nv = model.nv
-        phi = np.empty(self.m)
-        J = np.empty((self.m, nv))
-        Jdot = np.empty((self.m, nv))
-        normals = np.empty((self.m, 3))
-        positions = np.empty((len(self.constraints), 3))
-        row = 0
-        for k, (c, fid) in enumerate(zip(self.constraints, self.frame_ids, strict=True)):
-            p = pin.updateFramePlacement(model, data, fid).translation
-            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-            dJp = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
-            pdot = Jp @ v
-            terms = c.surface.evaluate(p, pdot)
-            sl = slice(row, row + c.rows)
-            phi[sl] = terms.h
-            J[sl] = terms.N @ Jp
-            Jdot[sl] = terms.N @ dJp + terms.Hpdot @ Jp
-            normals[sl] = terms.N
-            positions[k] = p
-            row += c.rows
-        return ConstraintTerms(phi, J, Jdot, Jdot @ v, positions, normals)
-
-    def compute_dynamics_terms(
-        self, data: pin.Data, v: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Φ (m,), J (m, nv), γ (m,)) from ``pin.computeAllTerms(model, data, q, v)``.
-
-        What a plant's KKT solve needs and no more (no J̇ matrix): γ = ∇hᵀ a0 + ṗᵀ∇²h ṗ with
-        a0 the frame's classical acceleration at q̈ = 0, which ``computeAllTerms`` leaves in
-        ``data`` (its bias-acceleration pass).
-        """
-        model = self.robot.model
-        if len(self.constraints) == 1:
-            c, fid = self.constraints[0], self.frame_ids[0]
-            p = pin.updateFramePlacement(model, data, fid).translation
-            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-            a0 = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
-            pdot = Jp @ v
-            terms = c.surface.evaluate(p, pdot)
-            gamma = terms.N @ a0
-            if not c.surface.linear:
-                gamma += terms.Hpdot @ pdot
-            return terms.h, terms.N @ Jp, gamma
-        phi = np.empty(self.m)
-        J = np.empty((self.m, model.nv))
-        gamma = np.empty(self.m)
-        row = 0
-        for c, fid in zip(self.constraints, self.frame_ids, strict=True):
-            p = pin.updateFramePlacement(model, data, fid).translation
-            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-            a0 = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
-            pdot = Jp @ v
-            terms = c.surface.evaluate(p, pdot)
-            sl = slice(row, row + c.rows)
-            phi[sl] = terms.h
-            J[sl] = terms.N @ Jp
-            gamma[sl] = terms.N @ a0 + terms.Hpdot @ pdot
-            row += c.rows
-        return phi, J, gamma
-
-    def compute_drift(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """γ(q, v) = J̇ v (m,) [m/s²] at any velocity, from forward kinematics with q̈ = 0.
-
-        Overwrites the kinematics in ``data`` (use it after the terms at the real state are
-        taken). Used by the force loop for γ at the desired velocity.
-        """
-        model = self.robot.model
-        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-        out = np.empty(self.m)
-        row = 0
-        for c, fid in zip(self.constraints, self.frame_ids, strict=True):
-            p = pin.updateFramePlacement(model, data, fid).translation
-            a0 = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
-            pdot = pin.getFrameVelocity(model, data, fid, _LWA).linear
-            terms = c.surface.evaluate(p, pdot)
-            g = terms.N @ a0
-            if not c.surface.linear:
-                g = g + terms.Hpdot @ pdot
-            out[row : row + c.rows] = g
+    @property
+    def row_slices(self) -> list[slice]:
+        """The rows of each constraint."""
+        out, row = [], 0
+        for c in self.constraints:
+            out.append(slice(row, row + c.rows))
             row += c.rows
         return out
 
+    def fill_model(self, cm: ConstraintModelArrays) -> None:
+        """Write this constraint's constants into a stage's :class:`ConstraintModelArrays`."""
+        model = self.robot.model
+        row = 0
+        for c, (con, fid) in enumerate(zip(self.constraints, self.frame_ids, strict=True)):
+            frame = model.frames[fid]
+            cm.kinds[c] = con.surface.surface_kind.index
+            cm.rows[c] = con.rows
+            cm.start[c] = row
+            row += con.rows
+            cm.prm[c] = con.surface.prm
+            cm.offset[c] = con.offset
+            # the point in its parent joint's frame: iMf · offset
+            cm.local_point[c] = frame.placement.act(np.asarray(con.offset, dtype=float))
+            joint = int(frame.parentJoint)
+            support = set(int(j) for j in model.supports[joint])
+            cm.support[c] = 0
+            for j in support:
+                if j == 0:
+                    continue
+                idx, nvj = int(model.joints[j].idx_v), int(model.joints[j].nv)
+                cm.support[c, idx : idx + nvj] = 1
+        cm.start[self.k] = row
+
+    # ------------------------------------------------------------------ evaluation
+    def _run(self, mode: int, v: np.ndarray, *frames: np.ndarray) -> None:
+        pk = self._packed
+        bad = self._kernels.constraint_rows(mode, v, *frames, pk.ci, pk.cf, pk.w)
+        if bad >= 0:
+            raise singular_point_error(self.constraints[bad].surface.surface_kind)
+
     def compute_all(self, q: np.ndarray, v: np.ndarray | None = None) -> ConstraintTerms:
-        """Compute :class:`ConstraintTerms` at (q, v) with this object's own Data."""
+        """Φ, J, J̇, γ, the points and the normals at (q, v) (copies)."""
         q, v = check_state(self.robot, q, v)
-        pin.computeJointJacobiansTimeVariation(self.robot.model, self._data, q, v)
-        return self.compute_terms(self._data, v)
+        model, data, fr = self.robot.model, self._data, self._frames
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
+        self._run(MODE_TERMS, v, H4, J6, dJ6, _EMPTY1, _EMPTY1)
+        w = self._work
+        return ConstraintTerms(
+            w.phi.copy(),
+            w.J.copy(),
+            w.Jdot.copy(),
+            w.gamma.copy(),
+            w.points.copy(),
+            w.normals.copy(),
+        )
 
     def evaluate(self, q: np.ndarray, v: np.ndarray | None = None) -> ConstraintEvaluation:
         """Return Φ(q) (m,), J(q) (m, nv) and γ(q, v) = J̇ v (m,) at the state (q, v).
@@ -514,45 +647,42 @@ class ConstraintSet:
 
     def compute_phi(self, q: np.ndarray) -> np.ndarray:
         """Return only Φ(q) (m,) [m] (forward kinematics, no Jacobian)."""
-        model, data = self.robot.model, self._data
-        pin.forwardKinematics(model, data, q)
-        if len(self.constraints) == 1:
-            p = pin.updateFramePlacement(model, data, self.frame_ids[0]).translation
-            return self.constraints[0].surface.evaluate(p, _ZERO3).h
-        out = np.empty(self.m)
-        row = 0
-        zero = _ZERO3
-        for c, fid in zip(self.constraints, self.frame_ids, strict=True):
-            p = pin.updateFramePlacement(model, data, fid).translation
-            out[row : row + c.rows] = c.surface.evaluate(p, zero).h
-            row += c.rows
-        return out
+        q, _ = check_state(self.robot, q)
+        pin.forwardKinematics(self.robot.model, self._data, q)
+        H4 = self._frames.placements(self._data)
+        self._run(MODE_PHI, _EMPTY1, H4, _EMPTY2, _EMPTY2, _EMPTY1, _EMPTY1)
+        return self._work.phi.copy()
+
+    def compute_points(self, q: np.ndarray) -> np.ndarray:
+        """The constrained points at q (k, 3) [m], world axes."""
+        self.compute_phi(q)
+        return self._work.points.copy()
 
     def compute_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (Φ(q) (m,), J(q) (m, nv)) without the velocity terms."""
-        model, data = self.robot.model, self._data
+        q, _ = check_state(self.robot, q)
+        model, data, fr = self.robot.model, self._data, self._frames
         pin.computeJointJacobians(model, data, q)
-        phi = np.empty(self.m)
-        J = np.empty((self.m, model.nv))
-        row = 0
-        zero = np.zeros(3)
-        for c, fid in zip(self.constraints, self.frame_ids, strict=True):
-            p = pin.updateFramePlacement(model, data, fid).translation
-            Jp = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-            terms = c.surface.evaluate(p, zero)
-            phi[row : row + c.rows] = terms.h
-            J[row : row + c.rows] = terms.N @ Jp
-            row += c.rows
-        return phi, J
+        H4, J6 = fr.placements(data), fr.jacobians(data)
+        self._run(MODE_JACOBIAN, _EMPTY1, H4, J6, _EMPTY2, _EMPTY1, _EMPTY1)
+        return self._work.phi.copy(), self._work.J.copy()
+
+    def compute_drift(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """γ(q, v) = J̇ v (m,) [m/s²] at any velocity (forward kinematics with q̈ = 0)."""
+        q, v = check_state(self.robot, q, v)
+        model, data, fr = self.robot.model, self._data, self._frames
+        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+        H4 = fr.placements(data)
+        A6, V6 = fr.motions(data)
+        self._run(MODE_DRIFT, v, H4, _EMPTY2, _EMPTY2, A6, V6)
+        return self._work.gamma.copy()
 
 
-def check_state(
-    robot: Robot, q: np.ndarray, v: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+def check_state(robot: Robot, q: Any, v: Any | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Return (q, v) as float arrays of the model's sizes, refusing wrong shapes and NaN.
 
     Raises:
-        StateError: Wrong length or non-finite entries.
+        StateError: Wrong type, wrong length or non-finite entries.
     """
     if (
         type(q) is np.ndarray
@@ -561,15 +691,20 @@ def check_state(
         and v.dtype == np.float64
         and q.shape == (robot.nq,)
         and v.shape == (robot.nv,)
+        and q.flags.c_contiguous
+        and v.flags.c_contiguous
     ):
         # fast path (the control loop): right types and sizes, only finiteness to check
         if not math.isfinite(float(q @ q) + float(v @ v)):
             raise StateError("q or v has NaN or infinite entries (or absurdly large ones)")
         return q, v
-    q = np.asarray(q, dtype=float).reshape(-1)
+    try:
+        q = np.ascontiguousarray(q, dtype=float).reshape(-1)
+        v = np.zeros(robot.nv) if v is None else np.ascontiguousarray(v, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise StateError(f"q and v must be arrays of numbers ({exc})") from exc
     if q.shape != (robot.nq,):
         raise StateError(f"q has {q.size} entries, the model has nq = {robot.nq}")
-    v = np.zeros(robot.nv) if v is None else np.asarray(v, dtype=float).reshape(-1)
     if v.shape != (robot.nv,):
         raise StateError(f"v has {v.size} entries, the model has nv = {robot.nv}")
     # a NaN or inf anywhere makes the sum of squares non-finite (one cheap dot each)

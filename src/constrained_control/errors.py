@@ -9,6 +9,24 @@ says how to fix it. The CLI prints that line and exits with code 2.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from enum import IntEnum
+
+
+class KernelStatus(IntEnum):
+    """What a compiled kernel of the closed loop returns: one meaning per code, everywhere.
+
+    The index of a failing constraint, or the value that made a kernel stop, is left in the
+    kernel's work arrays (see the kernel's docstring); :func:`raise_for_status` turns a
+    status into the exception the readable API raises.
+    """
+
+    OK = 0  #: done
+    NON_FINITE = 1  #: q, v or an intermediate is NaN or infinite
+    SINGULAR_PARTITION = 2  #: cond(J1) beyond the singular bound (or J1 exactly singular)
+    INVALID_RHO = 3  #: the robust term's bound ρ is negative, NaN or infinite
+    SINGULAR_POINT = 4  #: a constrained point where its surface's rows have no gradient
+    NEWTON_NEEDED = 5  #: Ω(x2d) is not converged at the predicted point: iterate, then retry
+    NOT_CONVERGED = 6  #: an iteration (Newton) did not converge
 
 
 class ConstrainedControlError(Exception):

@@ -244,7 +244,6 @@ def build_experiment(
     controller: str | None = None,
     duration: float | None = None,
     seed: int | None = None,
-    fast: bool = True,
 ) -> Experiment:
     """Compose reference, controller, truth plant and settings from the scenario's spec.
 
@@ -253,9 +252,6 @@ def build_experiment(
         controller: Override ``[controller] kind`` ("mnif", "optimal", "computed_torque").
         duration: Override ``[simulation] duration`` [s].
         seed: Override ``[simulation] seed`` (noise) and ``[plant] seed`` (random draws).
-        fast: Use the numba fast path (:class:`~.simulation.fast_plant.FastTruthPlant` for the
-            plant, :class:`~.control.fast.FastMnifController` for the "mnif" and "optimal"
-            controllers; the same results to rounding); False for the reference classes.
 
     Raises:
         ConstrainedControlError: Bad gains, inconsistent plant parameters, bad settings.
@@ -304,13 +300,7 @@ def build_experiment(
             ds.kind, robot.nv, ds.value, ds.amplitude, ds.frequency, ds.phase, ds.time
         )
         baumgarte = sim.baumgarte if sim.drift in ("baumgarte", "both") else 0.0
-        use_fast = fast and (controller or spec.controller.kind) in ("mnif", "optimal")
-        plant_cls = TruthPlant
-        if fast:  # the plant's fast path serves every controller
-            from .simulation.fast_plant import FastTruthPlant
-
-            plant_cls = FastTruthPlant
-        plant = plant_cls(plant_robot, scenario.constraint.constraints, disturbance, baumgarte)
+        plant = TruthPlant(plant_robot, scenario.constraint.constraints, disturbance, baumgarte)
     except ConstrainedControlError as exc:
         _add_context(exc, where, "[plant]")
         raise
@@ -324,7 +314,6 @@ def build_experiment(
         )
     description: dict[str, Any] = {
         "controller": kind,
-        "fast_path": bool(fast),
         "plant_seed": plant_seed,
         "reference_max_cond_J1": worst_cond,
     }
@@ -356,12 +345,9 @@ def build_experiment(
                 description.update(
                     rho=rs.rho, epsilon=rs.epsilon, layer=rs.layer, layer_rate=rs.rate
                 )
-            ctrl_cls = MnifController
-            if use_fast:
-                from .control.fast import FastMnifController
-
-                ctrl_cls = FastMnifController
-            ctrl = ctrl_cls(dyn, reference, gains, cs.force_gain, robust, cs.rate, bound, name=kind)
+            ctrl = MnifController(
+                dyn, reference, gains, cs.force_gain, robust, cs.rate, bound, name=kind
+            )
             description.update(
                 alpha=gains.alpha,
                 Gamma=gains.T12.tolist(),

@@ -1,6 +1,6 @@
 r"""Reduced dynamics on the constraint manifold (McClamroch–Wang; paper §II, DESIGN §3).
 
-The joint vector is split into m *force coordinates* q1 and n − m *position coordinates*
+The joint vector is split into m *force coordinates* q1 and p = n − m *position coordinates*
 q2 so that J1 = ∂Φ/∂q1 (m × m) is well conditioned. On the manifold q1 = Ω(q2) (eq. 2),
 found by Newton's method, and
 
@@ -23,6 +23,9 @@ motion equation (10) and the force equation (9) are
 with M1* = (M T2)[q1 rows], C1* = (M Ṫ2 + C T2)[q1 rows], G1* = G[q1 rows]. Rows and
 columns keep Pinocchio's joint order: T2 is (nv, n − m) with its q1 rows equal to ∂Ω/∂q2 and
 its q2 rows the identity.
+
+The compiled functions below are the only implementation of these formulas: the readable
+:class:`ReducedDynamics` and the fused control loop both call them.
 """
 
 from __future__ import annotations
@@ -32,22 +35,33 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 import scipy.linalg
+from numba import njit
 
-from .constraint import ConstraintSet, ConstraintTerms, check_state
+from .constraint import (
+    ConstraintSet,
+    ConstraintTerms,
+    FrameInputs,
+    check_state,
+    constraint_model,
+    constraint_work,
+)
 from .errors import (
     InfeasibleConstraint,
     InvalidPartition,
+    KernelStatus,
     RankDeficientConstraint,
     SingularPartition,
     StateError,
     TooManyConstraints,
 )
+from .layout import allocate, take, take2
 from .robot import Robot
+from .surfaces import singular_point_error
 
 #: A fixed partition whose conditioning exceeds this is refused as singular.
 SINGULAR_CONDITION = 1e8
@@ -55,37 +69,380 @@ SINGULAR_CONDITION = 1e8
 REPARTITION_CONDITION = 10.0
 
 
-def invert_small(A: np.ndarray) -> np.ndarray:
-    """Inverse of a small square matrix, closed form for sizes 1–3 (no LAPACK call).
+# ------------------------------------------------------------------------------ layouts
+class PartitionArrays(NamedTuple):
+    """The partition as index arrays: ``f_idx`` (m,) of q1, ``p_idx`` (p,) of q2."""
+
+    f_idx: np.ndarray
+    p_idx: np.ndarray
+
+
+class ReducedWork(NamedTuple):
+    """The reduced terms at one state (shapes with n joints, m rows, p = n − m).
+
+    Attributes:
+        q, v: (n,) the state.
+        M, C: (n, n) mass and Christoffel Coriolis matrices; G: (n,) gravity.
+        J1, J1inv: (m, m) the force-coordinate block of J and its inverse.
+        T2, dT2: (n, p) the tangent basis and its time derivative.
+        JdT2: (m, p) J̇ T2 (scratch). MT2, CT: (n, p) M T2 and M Ṫ2 + C T2.
+        M2, C2: (p, p) and G2 (p,): the reduced model (10).
+        M1, C1: (m, p) and G1 (m,): the force equation (9).
+        qdd: (n,), lam: (m,), xdd2: (p,): the results of :func:`reduced_forward`.
+        rhs, step: (p,), (m,) scratch; L: (p, p) Cholesky factor (scratch).
+        cond: (1,) the partition conditioning ‖J‖_F ‖J1⁻¹‖_F.
+        Wm: (m, m) scratch of the inversions.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    M: np.ndarray
+    C: np.ndarray
+    G: np.ndarray
+    J1: np.ndarray
+    J1inv: np.ndarray
+    T2: np.ndarray
+    dT2: np.ndarray
+    JdT2: np.ndarray
+    MT2: np.ndarray
+    CT: np.ndarray
+    M2: np.ndarray
+    C2: np.ndarray
+    G2: np.ndarray
+    M1: np.ndarray
+    C1: np.ndarray
+    G1: np.ndarray
+    qdd: np.ndarray
+    lam: np.ndarray
+    xdd2: np.ndarray
+    rhs: np.ndarray
+    step: np.ndarray
+    L: np.ndarray
+    cond: np.ndarray
+    Wm: np.ndarray
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def partition_model(ci, oi, m, p):
+    """Views of the partition's index arrays in ci from offset oi; returns (arrays, oi)."""
+    f_idx = ci[oi : oi + m]
+    oi += m
+    p_idx = ci[oi : oi + p]
+    oi += p
+    return PartitionArrays(f_idx, p_idx), oi
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def reduced_work(w, ow, n, m, p):
+    """Views of the reduced terms in w from offset ow; returns (ReducedWork, ow)."""
+    q, ow = take(w, ow, n)
+    v, ow = take(w, ow, n)
+    M, ow = take2(w, ow, n, n)
+    C, ow = take2(w, ow, n, n)
+    G, ow = take(w, ow, n)
+    J1, ow = take2(w, ow, m, m)
+    J1inv, ow = take2(w, ow, m, m)
+    T2, ow = take2(w, ow, n, p)
+    dT2, ow = take2(w, ow, n, p)
+    JdT2, ow = take2(w, ow, m, p)
+    MT2, ow = take2(w, ow, n, p)
+    CT, ow = take2(w, ow, n, p)
+    M2, ow = take2(w, ow, p, p)
+    C2, ow = take2(w, ow, p, p)
+    G2, ow = take(w, ow, p)
+    M1, ow = take2(w, ow, m, p)
+    C1, ow = take2(w, ow, m, p)
+    G1, ow = take(w, ow, m)
+    qdd, ow = take(w, ow, n)
+    lam, ow = take(w, ow, m)
+    xdd2, ow = take(w, ow, p)
+    rhs, ow = take(w, ow, p)
+    step, ow = take(w, ow, m)
+    L, ow = take2(w, ow, p, p)
+    cond, ow = take(w, ow, 1)
+    Wm, ow = take2(w, ow, m, m)
+    rw = ReducedWork(
+        q,
+        v,
+        M,
+        C,
+        G,
+        J1,
+        J1inv,
+        T2,
+        dT2,
+        JdT2,
+        MT2,
+        CT,
+        M2,
+        C2,
+        G2,
+        M1,
+        C1,
+        G1,
+        qdd,
+        lam,
+        xdd2,
+        rhs,
+        step,
+        L,
+        cond,
+        Wm,
+    )
+    return rw, ow
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def reduced_layout(ci, cf, w):
+    """The layout of a :class:`ReducedDynamics` (header k, m, n, p)."""
+    k, m, n, p = ci[0], ci[1], ci[2], ci[3]
+    cm, oi, of = constraint_model(ci, cf, 4, 0, k, m, n)
+    part, oi = partition_model(ci, oi, m, p)
+    cw, ow = constraint_work(w, 0, k, m, n)
+    rw, ow = reduced_work(w, ow, n, m, p)
+    return (cm, part, cw, rw), oi, of, ow
+
+
+# ------------------------------------------------------------------- compiled formulas
+@njit(cache=True, inline="always", error_model="numpy")
+def invert_small(A, out, W):
+    """out = A⁻¹ for a small square A (closed forms for sizes 1–3, Gauss–Jordan with
+    partial pivoting beyond, in the scratch W of A's shape). Returns False when A is exactly
+    singular.
 
     ``np.linalg`` costs ~10–25 µs a call on tiny matrices, more than Pinocchio's whole
-    dynamics (DESIGN §6); the cofactor formulas cost ~1–3 µs. Callers monitor the
-    conditioning separately.
-
-    Raises:
-        np.linalg.LinAlgError: When A is exactly singular.
+    dynamics (DESIGN §6); these cost well under a microsecond compiled.
     """
     n = A.shape[0]
     if n == 1:
-        a = A[0, 0]
-        if a == 0.0:
-            raise np.linalg.LinAlgError("singular matrix")
-        return np.array([[1.0 / a]])
+        if A[0, 0] == 0.0:
+            return False
+        out[0, 0] = 1.0 / A[0, 0]
+        return True
     if n == 2:
         a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
         det = a * d - b * c
         if det == 0.0:
-            raise np.linalg.LinAlgError("singular matrix")
-        return np.array([[d, -b], [-c, a]]) / det
+            return False
+        out[0, 0], out[0, 1], out[1, 0], out[1, 1] = d / det, -b / det, -c / det, a / det
+        return True
     if n == 3:
-        cof = np.cross(A[[1, 2, 0]], A[[2, 0, 1]])  # rows: cofactor rows of A
-        det = float(A[0] @ cof[0])
+        c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+        c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+        c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+        det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
         if det == 0.0:
-            raise np.linalg.LinAlgError("singular matrix")
-        return cof.T / det
-    return np.linalg.inv(A)
+            return False
+        out[0, 0] = c00 / det
+        out[1, 0] = c01 / det
+        out[2, 0] = c02 / det
+        out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) / det
+        out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) / det
+        out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) / det
+        out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) / det
+        out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) / det
+        out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) / det
+        return True
+    for i in range(n):
+        for j in range(n):
+            W[i, j] = A[i, j]
+            out[i, j] = 1.0 if i == j else 0.0
+    for col in range(n):
+        piv = col
+        best = abs(W[col, col])
+        for r in range(col + 1, n):
+            if abs(W[r, col]) > best:
+                best = abs(W[r, col])
+                piv = r
+        if best == 0.0:
+            return False
+        if piv != col:
+            for j in range(n):
+                W[col, j], W[piv, j] = W[piv, j], W[col, j]
+                out[col, j], out[piv, j] = out[piv, j], out[col, j]
+        d = W[col, col]
+        for j in range(n):
+            W[col, j] /= d
+            out[col, j] /= d
+        for r in range(n):
+            if r != col:
+                f = W[r, col]
+                if f != 0.0:
+                    for j in range(n):
+                        W[r, j] -= f * W[col, j]
+                        out[r, j] -= f * out[col, j]
+    return True
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def partition_inverse(J, f_idx, J1, J1inv, W):
+    r"""J1 = J[:, q1] and its inverse; returns the conditioning ‖J‖_F ‖J1⁻¹‖_F (inf when J1
+    is singular).
+
+    ‖J‖_F ‖J1⁻¹‖_F bounds cond₂(J1) from above and also sees J2, so that a scalar J1 (m = 1),
+    whose own cond is always 1, still reads large when q1 has little authority over Φ
+    (it bounds ‖∂Ω/∂q2‖ = ‖J1⁻¹ J2‖ ≤ ‖J1⁻¹‖ ‖J‖).
+    """
+    m = J1.shape[0]
+    for i in range(m):
+        for j in range(m):
+            J1[i, j] = J[i, f_idx[j]]
+    if not invert_small(J1, J1inv, W):
+        return math.inf
+    sj = 0.0
+    for i in range(J.shape[0]):
+        for j in range(J.shape[1]):
+            sj += J[i, j] * J[i, j]
+    si = 0.0
+    for i in range(m):
+        for j in range(m):
+            si += J1inv[i, j] * J1inv[i, j]
+    return math.sqrt(sj * si)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def tangent_basis(J, J1inv, f_idx, p_idx, T2):
+    """T2 = [∂Ω/∂q2; I] in joint order, ∂Ω/∂q2 = −J1⁻¹ J2 (eq. 7)."""
+    m, p = f_idx.shape[0], p_idx.shape[0]
+    T2[:, :] = 0.0
+    for j in range(p):
+        T2[p_idx[j], j] = 1.0
+    for i in range(m):
+        for j in range(p):
+            acc = 0.0
+            for r in range(m):
+                acc += J1inv[i, r] * J[r, p_idx[j]]
+            T2[f_idx[i], j] = -acc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def tangent_basis_rate(Jdot, J1inv, T2, f_idx, JdT2, dT2):
+    """Ṫ2 = [−J1⁻¹ J̇ T2; 0] (from d/dt (J T2) = 0)."""
+    m, n, p = Jdot.shape[0], Jdot.shape[1], T2.shape[1]
+    for i in range(m):
+        for j in range(p):
+            acc = 0.0
+            for r in range(n):
+                acc += Jdot[i, r] * T2[r, j]
+            JdT2[i, j] = acc
+    dT2[:, :] = 0.0
+    for i in range(m):
+        for j in range(p):
+            acc = 0.0
+            for r in range(m):
+                acc += J1inv[i, r] * JdT2[r, j]
+            dT2[f_idx[i], j] = -acc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def reduce_dynamics(M, C, G, T2, dT2, f_idx, rw):
+    """M2* = T2ᵀ M T2, C2* = T2ᵀ (M Ṫ2 + C T2), G2* = T2ᵀ G (eq. 10) and the q1 rows
+    M1* = (M T2)[q1], C1* = (M Ṫ2 + C T2)[q1], G1* = G[q1] (eq. 9), into ``rw``."""
+    n, p = T2.shape[0], T2.shape[1]
+    m = f_idx.shape[0]
+    for i in range(n):
+        for j in range(p):
+            a = 0.0
+            b = 0.0
+            for r in range(n):
+                a += M[i, r] * T2[r, j]
+                b += M[i, r] * dT2[r, j] + C[i, r] * T2[r, j]
+            rw.MT2[i, j] = a
+            rw.CT[i, j] = b
+    for i in range(p):
+        g = 0.0
+        for r in range(n):
+            g += T2[r, i] * G[r]
+        rw.G2[i] = g
+        for j in range(p):
+            a = 0.0
+            b = 0.0
+            for r in range(n):
+                a += T2[r, i] * rw.MT2[r, j]
+                b += T2[r, i] * rw.CT[r, j]
+            rw.M2[i, j] = a
+            rw.C2[i, j] = b
+    for i in range(m):
+        rw.G1[i] = G[f_idx[i]]
+        for j in range(p):
+            rw.M1[i, j] = rw.MT2[f_idx[i], j]
+            rw.C1[i, j] = rw.CT[f_idx[i], j]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def cholesky_solve(A, b, L, x):
+    """x = A⁻¹ b for a small symmetric positive definite A (its lower triangle is read);
+    L receives the Cholesky factor. Returns False when A is not positive definite."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+        for i in range(j):
+            L[i, j] = 0.0
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * x[k]
+        x[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = x[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * x[k]
+        x[i] = t / L[i, i]
+    return True
+
+
+@njit(cache=True)
+def force_equation(rw, f_idx, qdd, tau, lam):
+    r"""The multipliers from the force equation (9): λ = J1⁻ᵀ (M q̈ + C q̇ + G − τ)[q1]."""
+    m, n = f_idx.shape[0], qdd.shape[0]
+    for i in range(m):
+        acc = 0.0
+        for j in range(m):
+            fj = f_idx[j]
+            res = rw.G[fj] - tau[fj]
+            for r in range(n):
+                res += rw.M[fj, r] * qdd[r] + rw.C[fj, r] * rw.v[r]
+            acc += rw.J1inv[j, i] * res
+        lam[i] = acc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def forward_from_terms(rw, part, tau):
+    r"""Constrained forward dynamics through the reduced model into rw.qdd, rw.lam:
+
+    M2* ẍ2 = T2ᵀ τ − C2* ẋ2 − G2* (10), q̈ = T2 ẍ2 + Ṫ2 ẋ2, then λ from (9).
+    Returns False when M2* is not positive definite.
+    """
+    n, p = rw.T2.shape[0], rw.T2.shape[1]
+    for i in range(p):
+        acc = -rw.G2[i]
+        for r in range(n):
+            acc += rw.T2[r, i] * tau[r]
+        for j in range(p):
+            acc -= rw.C2[i, j] * rw.v[part.p_idx[j]]
+        rw.rhs[i] = acc
+    if not cholesky_solve(rw.M2, rw.rhs, rw.L, rw.xdd2):
+        return False
+    for i in range(n):
+        acc = 0.0
+        for j in range(p):
+            acc += rw.T2[i, j] * rw.xdd2[j] + rw.dT2[i, j] * rw.v[part.p_idx[j]]
+        rw.qdd[i] = acc
+    force_equation(rw, part.f_idx, rw.qdd, tau, rw.lam)
+    return True
+
+
+# ------------------------------------------------------------------------- partitions
 @dataclass(frozen=True)
 class Partition:
     """Split of the joints into force coordinates q1 and position coordinates q2.
@@ -103,16 +460,10 @@ class Partition:
     fixed: bool = False
     f_idx: np.ndarray = field(init=False, repr=False, compare=False)
     p_idx: np.ndarray = field(init=False, repr=False, compare=False)
-    T2_template: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        f = np.array(self.force, dtype=np.intp)
-        p = np.array(self.position, dtype=np.intp)
-        template = np.zeros((len(self.names), len(self.position)))
-        template[p, np.arange(len(p))] = 1.0
-        object.__setattr__(self, "f_idx", f)
-        object.__setattr__(self, "p_idx", p)
-        object.__setattr__(self, "T2_template", template)
+        object.__setattr__(self, "f_idx", np.array(self.force, dtype=np.intp))
+        object.__setattr__(self, "p_idx", np.array(self.position, dtype=np.intp))
 
     @property
     def force_names(self) -> list[str]:
@@ -169,26 +520,22 @@ def check_rank(J: np.ndarray, tol: float = 1e-9) -> None:
 
 
 def partition_condition(J: np.ndarray, J1inv: np.ndarray) -> float:
-    r"""Conditioning of a partition, ‖J‖_F ‖J1⁻¹‖_F.
-
-    An upper bound of cond₂(J1) that also accounts for J2, so that a scalar J1 (m = 1),
-    whose own cond is always 1, still reads large when q1 has little authority over Φ.
-    It bounds ‖∂Ω/∂q2‖ = ‖J1⁻¹ J2‖ ≤ ‖J1⁻¹‖ ‖J‖.
-    """
+    r"""Conditioning of a partition, ‖J‖_F ‖J1⁻¹‖_F (see :func:`partition_inverse`)."""
     return math.sqrt(float(np.vdot(J, J)) * float(np.vdot(J1inv, J1inv)))
 
 
-@dataclass(frozen=True, slots=True)
+# ------------------------------------------------------------------------------ results
 class ReducedTerms:
-    """Every term of the reduced model at one state (q, v) on the manifold.
+    """Every term of the reduced model at one state (q, v) on the manifold (a frozen copy).
 
-    Shapes use n = nv, m = constraint rows, p = n − m.
+    Shapes use n = nv, m = constraint rows, p = n − m. Arrays are read-only views of one
+    private copy of the work arrays, made when the terms were computed.
 
     Attributes:
         q: Configuration (n,) [rad or m].
         v: Velocity (n,) [rad/s].
         partition: The partition these terms use.
-        constraint: Φ, J, J̇, γ at the state.
+        constraint: Φ, J, J̇, γ, the points and normals at the state.
         M: Joint-space mass matrix (n, n) [kg m²].
         C: Christoffel-consistent Coriolis matrix (n, n) [kg m²/s].
         G: Generalized gravity (n,) [N m].
@@ -202,27 +549,39 @@ class ReducedTerms:
         M1: Force-equation inertia M1* (m, p) (eq. 9).
         C1: Force-equation Coriolis C1* (m, p) (eq. 9).
         G1: Force-equation gravity G1* (m,) (eq. 9).
-        cond_J1: Partition conditioning ‖J‖_F ‖J1⁻¹‖_F (see :func:`partition_condition`).
+        cond_J1: Partition conditioning ‖J‖_F ‖J1⁻¹‖_F (see :func:`partition_inverse`).
     """
 
-    q: np.ndarray
-    v: np.ndarray
-    partition: Partition
-    constraint: ConstraintTerms
-    M: np.ndarray
-    C: np.ndarray
-    G: np.ndarray
-    J1: np.ndarray
-    J1inv: np.ndarray
-    T2: np.ndarray
-    dT2: np.ndarray
-    M2: np.ndarray
-    C2: np.ndarray
-    G2: np.ndarray
-    M1: np.ndarray
-    C1: np.ndarray
-    G1: np.ndarray
-    cond_J1: float
+    __slots__ = ("_buf", "_places", "cond_J1", "constraint", "partition")
+    _NAMES = frozenset(ReducedWork._fields)
+
+    def __init__(
+        self,
+        buf: np.ndarray,
+        places: dict[str, tuple[int, tuple[int, ...]]],
+        partition: Partition,
+        constraint: ConstraintTerms,
+    ) -> None:
+        buf.flags.writeable = False
+        self._buf = buf
+        self._places = places
+        self.partition = partition
+        self.constraint = constraint
+        self.cond_J1 = float(self.cond[0])
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        places = object.__getattribute__(self, "_places")
+        if name not in places:
+            raise AttributeError(name)
+        offset, shape = places[name]
+        size = int(np.prod(shape))
+        return object.__getattribute__(self, "_buf")[offset : offset + size].reshape(shape)
+
+    def __repr__(self) -> str:
+        return (
+            f"ReducedTerms(q = {np.array2string(self.q, precision=4)}, "
+            f"force q1 = {self.partition.force_names}, cond_J1 = {self.cond_J1:.3g})"
+        )
 
     @property
     def x2(self) -> np.ndarray:
@@ -244,9 +603,15 @@ class ReducedTerms:
 
         .. math:: \lambda = J_1^{-\top}\,(M\ddot q + C\dot q + G - \tau)_{q_1}
         """
-        f = self.partition.f_idx
-        resid = self.M.take(f, axis=0) @ qdd + self.C.take(f, axis=0) @ self.v
-        return np.asarray(self.J1inv.T @ (resid + self.G.take(f) - tau.take(f)))
+        qdd_ = np.ascontiguousarray(qdd, dtype=float).reshape(-1)
+        tau_ = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+        n = self.q.size
+        if qdd_.shape != (n,) or tau_.shape != (n,):
+            raise StateError(f"qdd and tau must have {n} entries each")
+        lam = np.zeros(self.partition.f_idx.size)
+        work = ReducedWork(*(getattr(self, name) for name in ReducedWork._fields))
+        force_equation(work, self.partition.f_idx.astype(np.int64), qdd_, tau_, lam)
+        return lam
 
 
 class ForwardResult(NamedTuple):
@@ -297,13 +662,11 @@ class NewtonReport:
     converged: bool
 
 
-@dataclass(eq=False)
 class ReducedDynamics:
-    """The reduced model of a constrained robot (eqs. 2–10): owns Pinocchio's Data.
+    """The reduced model of a constrained robot (eqs. 2–10): owns a Pinocchio Data.
 
-    One :meth:`compute` call runs each Pinocchio algorithm once for the state and returns
-    every term as a frozen :class:`ReducedTerms`; later stages reuse it instead of asking
-    Pinocchio again.
+    One :meth:`compute` call runs each Pinocchio algorithm once for the state and one
+    compiled function for every reduced term, and returns a frozen :class:`ReducedTerms`.
 
     Args:
         robot: The robot.
@@ -313,6 +676,7 @@ class ReducedDynamics:
             becomes ill-conditioned).
         newton_tol: Tolerance on ‖Φ‖∞ [m] for Ω(q2).
         newton_max_iter: Newton iterations allowed.
+        repartition_condition: Conditioning above which an automatic partition is re-chosen.
 
     Raises:
         TooManyConstraints: m ≥ nv.
@@ -320,27 +684,46 @@ class ReducedDynamics:
         JointNotFound: An unknown force-coordinate name.
     """
 
-    robot: Robot
-    constraint: ConstraintSet
-    force_coordinates: Sequence[str] | None = None
-    newton_tol: float = 1e-13
-    newton_max_iter: int = 50
-    repartition_condition: float = REPARTITION_CONDITION
-    partition: Partition | None = field(default=None, init=False)
-    repartitions: list[RepartitionEvent] = field(default_factory=list, init=False)
+    def __init__(
+        self,
+        robot: Robot,
+        constraint: ConstraintSet,
+        force_coordinates: Sequence[str] | None = None,
+        newton_tol: float = 1e-13,
+        newton_max_iter: int = 50,
+        repartition_condition: float = REPARTITION_CONDITION,
+    ) -> None:
+        from . import compiled
 
-    def __post_init__(self) -> None:
-        if self.constraint.robot is not self.robot:
+        if constraint.robot is not robot:
             raise StateError("the constraint was built for another Robot object")
-        self.m = self.constraint.m
-        self.n = self.robot.nv
+        self.robot = robot
+        self.constraint = constraint
+        self.force_coordinates = force_coordinates
+        self.newton_tol = float(newton_tol)
+        self.newton_max_iter = int(newton_max_iter)
+        self.repartition_condition = float(repartition_condition)
+        self.repartitions: list[RepartitionEvent] = []
+        self.m = constraint.m
+        self.n = robot.nv
         if self.m >= self.n:
             raise TooManyConstraints(self.m, self.n)
-        self.data = self.robot.model.createData()
+        self.p = self.n - self.m
+        self._kernels = compiled.loop()
+        self._packed = allocate(reduced_layout, [constraint.k, self.m, self.n, self.p], work=True)
+        cm, self._part_arrays, self._cw, self._rw = self._packed.views
+        constraint.fill_model(cm)
+        assert self._packed.w is not None
+        self._w: np.ndarray = self._packed.w
+        self._places = _places(self._w, self._rw)
+        self._cw_places = _places(self._w, self._cw)
+        self.data = robot.model.createData()
+        self._frames = FrameInputs(robot.model, constraint.frame_ids)
         self._last_search = 0.0
+        self._partition: Partition | None = None
         names = tuple(self.robot.joint_names_v)
-        if self.force_coordinates is not None:
-            fc = list(self.force_coordinates)
+        if force_coordinates is not None:
+            fc = list(force_coordinates)
             if len(fc) != self.m:
                 raise InvalidPartition(
                     fc,
@@ -355,13 +738,38 @@ class ReducedDynamics:
                 tuple(idx), tuple(i for i in range(self.n) if i not in idx), names, fixed=True
             )
 
+    def __repr__(self) -> str:
+        part = self._partition
+        where = f"force q1 = {part.force_names}" if part is not None else "partition not chosen"
+        return (
+            f"ReducedDynamics({self.robot.name}: n = {self.n}, m = {self.m}, {where}; "
+            f"{'; '.join(self.constraint.labels)})"
+        )
+
     # ------------------------------------------------------------------ partition
+    @property
+    def partition(self) -> Partition | None:
+        """The current partition (None until chosen)."""
+        return self._partition
+
+    @partition.setter
+    def partition(self, part: Partition | None) -> None:
+        if part is not None:
+            if len(part.force) != self.m or len(part.names) != self.n:
+                raise InvalidPartition(
+                    list(part.force_names), self.m, f"a partition needs {self.m} force coordinates"
+                )
+            self._part_arrays.f_idx[:] = part.force
+            self._part_arrays.p_idx[:] = part.position
+        self._partition = part
+
     def ensure_partition(self, q: np.ndarray) -> Partition:
         """Return the partition, choosing it by QR of J(q) when none is set yet."""
-        if self.partition is None:
+        if self._partition is None:
             _, J = self.constraint.compute_jacobian(q)
             self.partition = choose_partition(J, self.robot.joint_names_v)
-        return self.partition
+        assert self._partition is not None
+        return self._partition
 
     def freeze_partition(self, q: np.ndarray) -> Partition:
         """Choose the partition at q if none is set, and fix it (no automatic re-partition).
@@ -374,36 +782,29 @@ class ReducedDynamics:
             self.partition = part
         return part
 
-    def _inverse_J1(self, J: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """Return (J1, J1⁻¹, conditioning), re-partitioning or refusing when singular."""
-        part = self.partition if self.partition is not None else self.ensure_partition(q)
-        J1 = J.take(part.f_idx, axis=1)
-        try:
-            J1inv = invert_small(J1)
-            cond = partition_condition(J, J1inv)
-        except np.linalg.LinAlgError:
-            J1inv, cond = np.full_like(J1, np.nan), math.inf
-        if cond > self.repartition_condition or not math.isfinite(cond):
-            return self._handle_conditioning(J, q, part, J1, J1inv, cond)
-        return J1, J1inv, cond
+    def _check_conditioning(self, q: np.ndarray, cond: float) -> bool:
+        """React to the partition conditioning of the last kernel run.
 
-    def _handle_conditioning(
-        self,
-        J: np.ndarray,
-        q: np.ndarray,
-        part: Partition,
-        J1: np.ndarray,
-        J1inv: np.ndarray,
-        cond: float,
-    ) -> tuple[np.ndarray, np.ndarray, float]:
+        Returns True when the partition was changed (the caller recomputes), False to keep it.
+
+        Raises:
+            SingularPartition: A singular partition that cannot be (or may not be) changed.
+        """
+        part = self._partition
+        assert part is not None
+        if cond <= self.repartition_condition and math.isfinite(cond):
+            return False
+        J = self._cw.J
         # Look for a better partition only when the conditioning has doubled since the
         # last look that found none (hysteresis: no QR at every step of a long stretch).
         if not part.fixed and (not math.isfinite(cond) or cond > 2.0 * self._last_search):
             new = choose_partition(J, part.names)
             if new.force != part.force:
                 J1n = J.take(new.f_idx, axis=1)
-                J1invn = invert_small(J1n)
-                condn = partition_condition(J, J1invn)
+                try:
+                    condn = partition_condition(J, np.linalg.inv(J1n))
+                except np.linalg.LinAlgError:
+                    condn = math.inf
                 if condn < 0.5 * cond:
                     event = RepartitionEvent(
                         q.copy(), tuple(part.force_names), tuple(new.force_names), cond, condn
@@ -417,17 +818,35 @@ class ReducedDynamics:
                     )
                     self.partition = new
                     self._last_search = 0.0
-                    return J1n, J1invn, condn
+                    return True
             self._last_search = cond
         if not math.isfinite(cond) or cond > SINGULAR_CONDITION:
-            raise SingularPartition(
-                cond,
-                part.force_names,
-                f"force coordinates {part.force_names} give a singular J1 here "
-                f"(cond(J1) = {cond:.3g}); choose other [partition] force_coordinates "
-                "or remove them to choose automatically",
-            )
-        return J1, J1inv, cond
+            raise singular_partition_error(cond, part.force_names)
+        return False
+
+    # ------------------------------------------------------------------ kernels
+    def _fail(self, status: int) -> None:
+        if status == KernelStatus.SINGULAR_POINT:
+            bad = int(self._cw.scratch[7])
+            raise singular_point_error(self.constraint.constraints[bad].surface.surface_kind)
+        if status == KernelStatus.SINGULAR_PARTITION:
+            part = self._partition
+            raise singular_partition_error(math.inf, part.force_names if part else [])
+        raise StateError(f"the reduced model failed ({KernelStatus(status).name})")
+
+    def _newton_point(self, q: np.ndarray) -> tuple[float, int]:
+        """Φ, J, J1⁻¹ and the Newton step J1⁻¹Φ at q (into the work arrays); (‖Φ‖∞, status)."""
+        model, data, fr = self.robot.model, self.data, self._frames
+        pin.computeJointJacobians(model, data, q)
+        pk = self._packed
+        status = self._kernels.newton_terms(
+            fr.placements(data), fr.jacobians(data), pk.ci, pk.cf, pk.w
+        )
+        if status == KernelStatus.SINGULAR_POINT:
+            self._fail(status)
+        phi = self._cw.phi
+        res = float(np.max(np.abs(phi))) if np.all(np.isfinite(phi)) else math.inf
+        return res, int(status)
 
     # ------------------------------------------------------------------ manifold
     def solve_omega(self, q: np.ndarray) -> NewtonReport:
@@ -436,30 +855,28 @@ class ReducedDynamics:
         Steps are halved while they do not reduce ‖Φ‖ (a damped Newton), so a start far
         from the manifold does not run away.
         """
-        q = np.array(q, dtype=float)
+        q, _ = check_state(self.robot, q)
+        q = q.copy()
         part = self.ensure_partition(q)
-        f = list(part.force)
-        phi, J = self.constraint.compute_jacobian(q)
-        res = float(np.max(np.abs(phi)))
+        f = part.f_idx
+        res, status = self._newton_point(q)
         it = 0
         while res > self.newton_tol and it < self.newton_max_iter:
-            it += 1
-            try:
-                step = invert_small(J.take(f, axis=1)) @ phi
-            except np.linalg.LinAlgError:
+            if status != KernelStatus.OK:
                 break
+            it += 1
+            step = self._rw.step.copy()
             alpha = 1.0
             while True:
                 trial = q.copy()
                 trial[f] -= alpha * step
-                phi_t, J_t = self.constraint.compute_jacobian(trial)
-                res_t = float(np.max(np.abs(phi_t)))
+                res_t, status_t = self._newton_point(trial)
                 if res_t < res or alpha < 1e-4:
                     break
                 alpha *= 0.5
             if not res_t < res:
                 break
-            q, phi, J, res = trial, phi_t, J_t, res_t
+            q, res, status = trial, res_t, status_t
         return NewtonReport(q, res, it, res <= self.newton_tol)
 
     def _least_squares(self, q: np.ndarray) -> NewtonReport:
@@ -506,7 +923,7 @@ class ReducedDynamics:
             return rep.q
         ls = self._least_squares(q)
         if ls.residual < 1e-6:
-            if self.partition is not None and not self.partition.fixed:
+            if self._partition is not None and not self._partition.fixed:
                 self.partition = None  # choose afresh where we landed
             polished = self.solve_omega(ls.q)
             if polished.converged:
@@ -527,14 +944,18 @@ class ReducedDynamics:
         v_t = T2 v[q2], so that J v_t = 0 and ẋ2 is unchanged.
         """
         q, v = check_state(self.robot, q, v)
-        _, J = self.constraint.compute_jacobian(q)
-        _, J1inv, _ = self._inverse_J1(J, q)
-        part = self.partition
+        self.ensure_partition(q)
+        while True:
+            _, status = self._newton_point(q)  # J, J1⁻¹ and T2 at q
+            if not self._check_conditioning(q, float(self._rw.cond[0])):
+                break
+        if status != KernelStatus.OK:
+            self._fail(status)
+        part = self._partition
         assert part is not None
-        out = v.copy()
-        pos = list(part.position)
-        out[list(part.force)] = -J1inv @ (J[:, pos] @ v[pos])
-        return out
+        T2 = self._rw.T2
+        out = T2 @ v.take(part.p_idx)
+        return np.asarray(out)
 
     # ------------------------------------------------------------------ dynamics
     def compute(self, q: np.ndarray, v: np.ndarray | None = None) -> ReducedTerms:
@@ -545,65 +966,40 @@ class ReducedDynamics:
             v: Velocity tangent to it (nv,); zero when omitted.
 
         Returns:
-            The :class:`ReducedTerms`.
+            The :class:`ReducedTerms` (a frozen copy).
 
         Raises:
             SingularPartition: A fixed partition that is singular at q.
         """
         q, v = check_state(self.robot, q, v)
-        model, data = self.robot.model, self.data
+        self.ensure_partition(q)
+        model, data, fr = self.robot.model, self.data, self._frames
         pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        ct = self.constraint.compute_terms(data, v)
-        M = pin.crba(model, data, q).copy()
-        C = pin.computeCoriolisMatrix(model, data, q, v).copy()
-        G = pin.computeGeneralizedGravity(model, data, q).copy()
-        return self._reduce(q, v, ct, M, C, G)
+        H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
+        M = pin.crba(model, data, q)
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        G = pin.computeGeneralizedGravity(model, data, q)
+        pk = self._packed
+        kernel = self._kernels.reduced_terms
+        while True:
+            status = kernel(q, v, H4, J6, dJ6, M, C, G, pk.ci, pk.cf, pk.w)
+            if status == KernelStatus.SINGULAR_POINT:
+                self._fail(status)
+            if not self._check_conditioning(q, float(self._rw.cond[0])):
+                break
+        if status != KernelStatus.OK:
+            self._fail(status)
+        return self._terms()
 
-    def _reduce(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        ct: ConstraintTerms,
-        M: np.ndarray,
-        C: np.ndarray,
-        G: np.ndarray,
-    ) -> ReducedTerms:
-        J1, J1inv, cond = self._inverse_J1(ct.J, q)
-        part = self.partition
-        assert part is not None
-        f = part.f_idx
-        T2 = part.T2_template.copy()
-        dT2 = np.zeros_like(T2)
-        if self.m == 1:
-            s = -J1inv[0, 0]
-            T2[f[0]] = ct.J[0].take(part.p_idx) * s
-            dT2[f[0]] = (ct.Jdot[0] @ T2) * s
-        else:
-            T2[f] = -J1inv @ ct.J.take(part.p_idx, axis=1)
-            dT2[f] = -J1inv @ (ct.Jdot @ T2)
-        MT2 = M @ T2
-        CT = M @ dT2 + C @ T2
-        T2t = T2.T
-        return ReducedTerms(
-            q=q,
-            v=v,
-            partition=part,
-            constraint=ct,
-            M=M,
-            C=C,
-            G=G,
-            J1=J1,
-            J1inv=J1inv,
-            T2=T2,
-            dT2=dT2,
-            M2=T2t @ MT2,
-            C2=T2t @ CT,
-            G2=T2t @ G,
-            M1=MT2.take(f, axis=0),
-            C1=CT.take(f, axis=0),
-            G1=G.take(f),
-            cond_J1=cond,
+    def _terms(self) -> ReducedTerms:
+        buf = self._w.copy()
+        cw = {name: _view(buf, *place) for name, place in self._cw_places.items()}
+        ct = ConstraintTerms(
+            cw["phi"], cw["J"], cw["Jdot"], cw["gamma"], cw["points"], cw["normals"]
         )
+        part = self._partition
+        assert part is not None
+        return ReducedTerms(buf, self._places, part, ct)
 
     def forward(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> ForwardResult:
         r"""Constrained forward dynamics through the reduced model (eqs. 9–10).
@@ -626,26 +1022,55 @@ class ReducedDynamics:
         Raises:
             StateError: When v is not tangent to the manifold (‖J v‖ too large) or τ is bad.
         """
-        tau = np.asarray(tau, dtype=float).reshape(-1)
-        if tau.shape != (self.n,) or not np.all(np.isfinite(tau)):
-            raise StateError(f"tau must be {self.n} finite numbers, got {tau.tolist()}")
-        t = self.compute(q, v)
-        return self.forward_from_terms(t, tau)
+        tau_ = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+        if tau_.shape != (self.n,) or not np.all(np.isfinite(tau_)):
+            raise StateError(f"tau must be {self.n} finite numbers, got {np.shape(tau)}")
+        self.compute(q, v)
+        return self._forward(tau_)
 
-    def forward_from_terms(self, t: ReducedTerms, tau: np.ndarray) -> ForwardResult:
-        """:meth:`forward` from already computed terms."""
-        Jv = t.constraint.J @ t.v
-        scale = 1e-8 * (1.0 + float(np.abs(t.constraint.J).max()) * float(np.abs(t.v).max()))
+    def _forward(self, tau: np.ndarray) -> ForwardResult:
+        cw = self._cw
+        Jv = cw.J @ self._rw.v
+        scale = 1e-8 * (1.0 + float(np.abs(cw.J).max()) * float(np.abs(self._rw.v).max()))
         if float(np.abs(Jv).max()) > scale:
             raise StateError(
                 f"v is not tangent to the manifold (|J v| = {np.abs(Jv).max():.3g}); "
                 "use ReducedDynamics.project_velocity(q, v)"
             )
-        xd2 = t.xdot2
-        rhs = t.T2.T @ tau - t.C2 @ xd2 - t.G2
-        xdd2 = np.linalg.solve(t.M2, rhs)
-        qdd = t.T2 @ xdd2 + t.dT2 @ xd2
-        return ForwardResult(qdd, t.compute_force(qdd, tau))
+        pk = self._packed
+        if not self._kernels.reduced_forward(tau, pk.ci, pk.cf, pk.w):
+            raise StateError("M2* is not positive definite here; the reduced model is singular")
+        return ForwardResult(self._rw.qdd.copy(), self._rw.lam.copy())
+
+    def forward_from_terms(self, t: ReducedTerms, tau: np.ndarray) -> ForwardResult:
+        """:meth:`forward` at the state of already computed terms."""
+        return self.forward(t.q, t.v, tau)
+
+
+def singular_partition_error(cond: float, force_names: Sequence[str]) -> SingularPartition:
+    """The error for a singular fixed partition."""
+    return SingularPartition(
+        cond,
+        list(force_names),
+        f"force coordinates {list(force_names)} give a singular J1 here "
+        f"(cond(J1) = {cond:.3g}); choose other [partition] force_coordinates "
+        "or remove them to choose automatically",
+    )
+
+
+def _places(w: np.ndarray, views: Any) -> dict[str, tuple[int, tuple[int, ...]]]:
+    """Offset (in floats) and shape of each named view into w."""
+    base = w.__array_interface__["data"][0]
+    out = {}
+    for name, arr in zip(views._fields, views, strict=True):
+        if isinstance(arr, np.ndarray):
+            out[name] = ((arr.__array_interface__["data"][0] - base) // 8, arr.shape)
+    return out
+
+
+def _view(buf: np.ndarray, offset: int, shape: tuple[int, ...]) -> np.ndarray:
+    size = int(np.prod(shape))
+    return buf[offset : offset + size].reshape(shape)
 
 
 class RepartitionWarning(UserWarning):

@@ -15,48 +15,17 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .constraint import (
-    Circle,
-    ConstraintSet,
-    Cylinder,
-    FrameConstraint,
-    Line,
-    Plane,
-    Point,
-    Sphere,
-    Surface,
-)
+from .constraint import ConstraintSet, FrameConstraint
 from .errors import ConstrainedControlError, JointNotFound, SpecError, TooManyConstraints
 from .reduced import ReducedDynamics, check_rank
 from .robot import Robot, load_robot
-from .spec import (
-    CircleSpec,
-    CylinderSpec,
-    LineSpec,
-    PlaneSpec,
-    PointSpec,
-    ScenarioSpec,
-    SphereSpec,
-    read_spec,
-    validate_spec,
-)
+from .spec import ConstraintSpec, ScenarioSpec, read_spec, validate_spec
+from .surfaces import Surface, make_surface
 
 
-def build_surface(spec: Any) -> Surface:
-    """Turn a validated ``[[constraint]]`` table into its surface object."""
-    if isinstance(spec, PlaneSpec):
-        return Plane(spec.point, spec.normal)
-    if isinstance(spec, SphereSpec):
-        return Sphere(spec.center, spec.radius)
-    if isinstance(spec, CylinderSpec):
-        return Cylinder(spec.center, spec.axis, spec.radius)
-    if isinstance(spec, CircleSpec):
-        return Circle(spec.center, spec.normal, spec.radius)
-    if isinstance(spec, LineSpec):
-        return Line(spec.point, spec.direction)
-    if isinstance(spec, PointSpec):
-        return Point(spec.point)
-    raise TypeError(f"not a constraint spec: {spec!r}")
+def build_surface(spec: ConstraintSpec) -> Surface:
+    """Turn a validated ``[[constraint]]`` table into its surface (any registered kind)."""
+    return make_surface(spec.surface, **spec.surface_keys)
 
 
 @dataclass(eq=False)

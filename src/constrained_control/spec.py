@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 _CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
 
@@ -50,84 +50,25 @@ class RobotSpec(BaseModel):
         return self
 
 
-class _ConstraintBase(BaseModel):
-    model_config = _CONFIG
+#: Keys of a ``[[constraint]]`` table that are not its surface kind's.
+CONSTRAINT_KEYS = ("frame", "surface")
+
+
+class ConstraintSpec(BaseModel):
+    """``[[constraint]]``: ``frame``, ``surface`` (a registered kind) and that kind's keys.
+
+    The kind's keys are validated by the kind's own model (:mod:`constrained_control.surfaces`)
+    in :func:`validate_spec`; they are kept in :attr:`surface_keys`.
+    """
+
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False, strict=True, frozen=True)
     frame: str
+    surface: str
 
-
-class PlaneSpec(_ConstraintBase):
-    """``surface = "plane"``: ``point``, ``normal``."""
-
-    surface: Literal["plane"]
-    point: Vec3
-    normal: Vec3
-
-    @field_validator("normal")
-    @classmethod
-    def _n(cls, v: list[float]) -> list[float]:
-        return _nonzero(v, "normal")
-
-
-class SphereSpec(_ConstraintBase):
-    """``surface = "sphere"``: ``center``, ``radius``."""
-
-    surface: Literal["sphere"]
-    center: Vec3
-    radius: PositiveFloat
-
-
-class CylinderSpec(_ConstraintBase):
-    """``surface = "cylinder"``: ``center``, ``axis``, ``radius``."""
-
-    surface: Literal["cylinder"]
-    center: Vec3
-    axis: Vec3
-    radius: PositiveFloat
-
-    @field_validator("axis")
-    @classmethod
-    def _a(cls, v: list[float]) -> list[float]:
-        return _nonzero(v, "axis")
-
-
-class CircleSpec(_ConstraintBase):
-    """``surface = "circle"``: ``center``, ``normal``, ``radius``."""
-
-    surface: Literal["circle"]
-    center: Vec3
-    normal: Vec3
-    radius: PositiveFloat
-
-    @field_validator("normal")
-    @classmethod
-    def _n(cls, v: list[float]) -> list[float]:
-        return _nonzero(v, "normal")
-
-
-class LineSpec(_ConstraintBase):
-    """``surface = "line"``: ``point``, ``direction``."""
-
-    surface: Literal["line"]
-    point: Vec3
-    direction: Vec3
-
-    @field_validator("direction")
-    @classmethod
-    def _d(cls, v: list[float]) -> list[float]:
-        return _nonzero(v, "direction")
-
-
-class PointSpec(_ConstraintBase):
-    """``surface = "point"``: ``point``."""
-
-    surface: Literal["point"]
-    point: Vec3
-
-
-ConstraintSpec = Annotated[
-    PlaneSpec | SphereSpec | CylinderSpec | CircleSpec | LineSpec | PointSpec,
-    Field(discriminator="surface"),
-]
+    @property
+    def surface_keys(self) -> dict[str, Any]:
+        """The surface kind's keys as written."""
+        return dict(self.model_extra or {})
 
 
 class PartitionSpec(BaseModel):
@@ -338,7 +279,6 @@ class ScenarioSpec(BaseModel):
     simulation: SimulationSpec = SimulationSpec()
 
 
-_SURFACE_MODELS: dict[str, type[BaseModel]] = {}
 _TYPE_TAGS = {"float", "int", "str", "bool", "list", "dict"}
 
 
@@ -373,9 +313,7 @@ def _walk(
         if field is None:
             break
         sub, is_list = _submodel(field.annotation)
-        if name == "constraint" and model is ScenarioSpec:
-            sub, is_list = None, True
-        if sub is None and not (is_list and name == "constraint"):
+        if sub is None:
             break
         parts.pop(0)
         table.append(name)
@@ -390,10 +328,7 @@ def _walk(
             )
             node = item
             if name == "constraint":
-                surface = item.get("surface") if isinstance(item, Mapping) else None
-                if parts and parts[0] == surface:
-                    parts.pop(0)
-                model = _SURFACE_MODELS.get(str(surface))
+                model = ConstraintSpec
                 break
             model = sub
         else:
@@ -433,13 +368,6 @@ def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[st
     key = f"key {'.'.join(rest)!r}" if rest else ""
     if kind == "missing":
         return table, f"missing {key}" if key else "missing table"
-    if kind == "union_tag_invalid":
-        ctx = err.get("ctx", {})
-        return table, (
-            f"unknown surface {ctx.get('tag')!r}; valid surfaces: {ctx.get('expected_tags', '')}"
-        )
-    if kind == "union_tag_not_found":
-        return table, "missing key 'surface' (plane, sphere, cylinder, circle, line or point)"
     msg = str(err.get("msg", "invalid"))
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
@@ -457,6 +385,7 @@ def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec
     """
     from .errors import SpecError
 
+    _check_constraint_tables(data, path)
     try:
         return ScenarioSpec.model_validate(dict(data))
     except ValidationError as exc:
@@ -465,6 +394,57 @@ def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec
         table, problem = _describe_error(errs[0], data)
         more = f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""
         raise SpecError(path, table, problem + more) from exc
+
+
+def _check_constraint_tables(data: Mapping[str, Any], path: str) -> None:
+    """Validate each ``[[constraint]]``'s surface keys with its kind's model (the registry's).
+
+    Raises:
+        SpecError: Naming the table (``[[constraint]] #i``) and the key.
+    """
+    from .errors import InvalidConstraint, SpecError
+    from .surfaces import registered_kinds, surface_kind
+
+    tables = data.get("constraint")
+    if not isinstance(tables, list):
+        return
+    for i, item in enumerate(tables):
+        where = f"[[constraint]] #{i + 1}"
+        if not isinstance(item, Mapping):
+            continue
+        valid = ", ".join(k.name for k in registered_kinds())
+        if "surface" not in item:
+            raise SpecError(path, where, f"missing key 'surface' ({valid})")
+        name = item["surface"]
+        if not isinstance(name, str):
+            raise SpecError(path, where, f"key 'surface' must be a string ({valid})")
+        try:
+            kind = surface_kind(name)
+        except InvalidConstraint as exc:
+            raise SpecError(path, where, str(exc)) from exc
+        keys = {k: v for k, v in item.items() if k not in CONSTRAINT_KEYS}
+        try:
+            kind.keys.model_validate(keys)
+        except ValidationError as exc:
+            errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
+            err = errs[0]
+            loc = [str(x) for x in err.get("loc", ()) if not isinstance(x, int)]
+            key = loc[0] if loc else ""
+            if err.get("type") == "extra_forbidden":
+                fields = [*CONSTRAINT_KEYS, *kind.keys.model_fields]
+                problem = f"unknown key {key!r} for surface {name!r}" + _suggest_list(
+                    key, fields
+                ).replace("; valid:", "; valid keys:")
+            elif err.get("type") == "missing":
+                needs = ", ".join(kind.keys.model_fields)
+                problem = f"missing key {key!r} (surface {name!r} needs {needs})"
+            else:
+                msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
+                got = err.get("input")
+                shown = "" if isinstance(got, dict) else f" (got {got!r})"
+                problem = f"key {key!r}: {msg}{shown}"
+            more = f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""
+            raise SpecError(path, where, problem + more) from exc
 
 
 def read_spec(path: str | Path) -> tuple[ScenarioSpec, Path]:
@@ -488,15 +468,3 @@ def read_spec(path: str | Path) -> tuple[ScenarioSpec, Path]:
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(str(p), "", f"malformed TOML: {exc}") from exc
     return validate_spec(data, str(p)), p.resolve().parent
-
-
-_SURFACE_MODELS.update(
-    {
-        "plane": PlaneSpec,
-        "sphere": SphereSpec,
-        "cylinder": CylinderSpec,
-        "circle": CircleSpec,
-        "line": LineSpec,
-        "point": PointSpec,
-    }
-)

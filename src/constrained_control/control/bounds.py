@@ -22,8 +22,29 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from .gains import InvalidGains
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def regressor_bound(T2, Y, theta_bound, alpha, margin, disturbance_bound):
+    r"""ρ = κ α (‖ |T2ᵀ Y| θ̄ ‖ + ‖T2‖_F p̄) [N m] for T2 (n, p), Y (n, nθ), θ̄ (nθ,)."""
+    n, p = T2.shape[0], T2.shape[1]
+    lumped = 0.0
+    for i in range(p):
+        per = 0.0
+        for c in range(theta_bound.shape[0]):
+            acc = 0.0
+            for r in range(n):
+                acc += T2[r, i] * Y[r, c]
+            per += abs(acc) * theta_bound[c]
+        lumped += per * per
+    nt2 = 0.0
+    for r in range(n):
+        for i in range(p):
+            nt2 += T2[r, i] * T2[r, i]
+    return margin * alpha * (math.sqrt(lumped) + math.sqrt(nt2) * disturbance_bound)
 
 
 @dataclass(frozen=True)
@@ -59,7 +80,13 @@ class RegressorBound:
     ) -> float:
         """ρ at a state and commanded joint acceleration qdd (nv,), T2 (nv, p)."""
         Y = pin.computeJointTorqueRegressor(model, data, q, v, qdd)
-        per_coordinate = np.abs(T2.T @ Y) @ self.theta_bound
-        norm_t2 = math.sqrt(float(np.vdot(T2, T2)))
-        lumped = math.sqrt(float(per_coordinate @ per_coordinate))
-        return self.margin * self.alpha * (lumped + norm_t2 * self.disturbance_bound)
+        return float(
+            regressor_bound(
+                np.ascontiguousarray(T2, dtype=float),
+                Y,
+                np.ascontiguousarray(self.theta_bound, dtype=float),
+                float(self.alpha),
+                float(self.margin),
+                float(self.disturbance_bound),
+            )
+        )

@@ -13,12 +13,27 @@ the force loop (20) gives u1*; and since u* = Tᵀ τ with T = [[I, ∂Ω/∂q2]
 τ[q1] = u1*, τ[q2] = u2* − (∂Ω/∂q2)ᵀ u1*. The closed loop is M2* ṙ + C2* r = τ21 + τ22 + w
 with w = α δ2, and V = ½ rᵀ M2* r + ½ x̃2ᵀ K x̃2 (42) is its Lyapunov function.
 
+The force feed-forward of (20), :math:`M_1^*\ddot x_{2d} + C_1^*(x_2, \dot x_{2d})\dot x_{2d}
++ G_1^*(x_{2d})`, is evaluated with one inverse-dynamics call: with
+:math:`v_d = T_2\dot x_{2d}`, RNEA is affine in q̈ with slope M, so
+
+.. math::
+
+    M_1^*\ddot x_{2d} + C_1^*\dot x_{2d} =
+    \big[\mathrm{RNEA}(q, v_d, T_2\ddot x_{2d}) - G(q)\big]_{q_1}
+    - M_{q_1 q_1} J_1^{-1}\gamma(q, v_d),
+
+since :math:`\dot T_2(v_d)\dot x_{2d} = [-J_1^{-1}\gamma(q, v_d); 0]`; and
+:math:`G_1^*(x_{2d}) = G(\Omega(x_{2d}))_{q_1}` with Ω(x2d) by Newton, warm-started by
+extrapolating the solutions of the previous ticks.
+
 Baselines with the same interface: :class:`MnifController` with ``robust=None`` (the optimal
 term alone) and :class:`ComputedTorqueController` (a PD on x̃2 plus the force feed-forward).
 
-Each step calls :meth:`ReducedDynamics.compute` once at (q, v); the force feed-forward adds
-one drift evaluation and one RNEA at the desired velocity, and one gravity evaluation at the
-desired configuration Ω(x2d).
+A step is Pinocchio calls and two compiled kernels between them
+(:mod:`constrained_control.fused`): ``controller_terms`` (reduced terms, reference, errors,
+motion law without τ22, Lyapunov value, v_d, the predicted Ω(x2d)) and ``controller_torque``
+(γ(q, v_d), the feed-forward, ρ, τ22, the force loop, τ).
 """
 
 from __future__ import annotations
@@ -27,18 +42,57 @@ import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
-from .._fast import absmax
-from ..reduced import ReducedDynamics, ReducedTerms, invert_small
-from ..trajectory import TaskReference
+from ..constraint import (
+    ConstraintModelArrays,
+    ConstraintWork,
+    FrameInputs,
+    check_state,
+    constraint_model,
+    constraint_work,
+)
+from ..errors import KernelStatus, StateError
+from ..layout import allocate, take, take2
+from ..reduced import (
+    PartitionArrays,
+    ReducedDynamics,
+    ReducedWork,
+    partition_model,
+    reduced_work,
+    singular_partition_error,
+)
+from ..surfaces import singular_point_error
+from ..trajectory import MotionArrays, TaskReference, fill_motion, motion_arrays
 from .bounds import RegressorBound
-from .force import ForceLoop
-from .gains import InvalidGains, RiccatiGains
-from .robust import RobustTerm
+from .gains import (
+    InvalidGains,
+    RiccatiGains,
+    filtered_error_into,
+    lyapunov_value,
+    optimal_term_into,
+)
+from .robust import LAYER_CODES, RobustTerm
+
+__all__ = [
+    "ChatteringWarning",
+    "ComputedTorqueController",
+    "ControlStep",
+    "Controller",
+    "MnifController",
+    "OpenLoopController",
+]
+
+#: Laws of the fused step (``ControllerConstants.flags[0]``).
+LAW_MNIF, LAW_COMPUTED_TORQUE = 0, 1
+#: Tolerance [m] on ‖Φ(Ω(x2d))‖∞ for the desired configuration of the feed-forward.
+OMEGA_TOL = 1e-11
+#: Ticks between two evaluations of λmin(M2*) for the chattering prediction.
+EIG_PERIOD = 50
 
 
 class ChatteringWarning(UserWarning):
@@ -65,58 +119,680 @@ class ControlStep(NamedTuple):
     width: float
 
 
-@dataclass(eq=False)
-class _ForceFeedForward:
-    """Computes M1* ẍ2d + C1*(x2, ẋ2d) ẋ2d + G1*(x2d) of eq. (20) with few Pinocchio calls."""
+# ------------------------------------------------------------------------------ layouts
+class ControllerConstants(NamedTuple):
+    """The controller's constants (p position coordinates, m rows, nθ regressor columns).
+
+    Attributes:
+        flags: (4,) law (LAW_*), robust term on, online ρ bound on, layer code.
+        alpha, dt, force_gain, kp, kd, rho, epsilon, layer_rate, layer_floor, margin,
+            disturbance_bound, omega_tol, ramp_time: (1,) each: α, Δt [s], Kλ [1/s], the
+            computed-torque gains, ρ [N m] (fixed), ε, the layer's rate and floor, the ρ
+            bound's margin κ and disturbance bound p̄ [N m], the Ω(x2d) tolerance [m], the
+            force ramp [s].
+        Rinv, T12, GA, K: (p, p) R⁻¹, Γ = T12, Γ/α and K.
+        theta: (nθ,) the bound θ̄ on |Δθ|.
+        lam_value: (m,) λd after the ramp [N].
+    """
+
+    flags: np.ndarray
+    alpha: np.ndarray
+    dt: np.ndarray
+    force_gain: np.ndarray
+    kp: np.ndarray
+    kd: np.ndarray
+    rho: np.ndarray
+    epsilon: np.ndarray
+    layer_rate: np.ndarray
+    layer_floor: np.ndarray
+    margin: np.ndarray
+    disturbance_bound: np.ndarray
+    omega_tol: np.ndarray
+    ramp_time: np.ndarray
+    Rinv: np.ndarray
+    T12: np.ndarray
+    GA: np.ndarray
+    K: np.ndarray
+    theta: np.ndarray
+    lam_value: np.ndarray
+
+
+class ControllerWork(NamedTuple):
+    """The controller's work arrays and state (p, m, n as above).
+
+    Attributes:
+        x2d, xd2d, xdd2d: (p,) the reference sample.
+        xt, xtd: (p,) x̃2 = x2 − x2d and its rate.
+        r, tau21, tau22, a_cmd, bvec, u2: (p,) r (25), τ21 (53), τ22 (62),
+            ẍ2d − (Γ/α) ẋ̃2, ẋ2d − (Γ/α) x̃2 and u2* (36).
+        lam_d, corr, inert, pi_f, u1, integral, gamma_d: (m,) λd, J1⁻¹γ_d, the feed-forward's
+            inertial part, the PI bracket of (20), u1*, ∫(λd − λ) dt (the loop's state) and
+            γ(q, v_d).
+        vd, ad, qdd_cmd, qd, tau: (n,) v_d = T2 ẋ2d, T2 ẍ2d, the commanded q̈ (for the
+            regressor), Ω(x2d) (the Newton iterate) and τ.
+        history: (3, n) Ω(x2d) of the last three ticks (newest first); history_t (3,) times.
+        V, rho, width, m2_min, chattering_time, steps, history_count: (1,) each; the
+            chattering time is −1 until predicted.
+        J1d, J1dinv: (m, m) J1 at Ω(x2d) and its inverse (the Newton iteration's).
+        S: (p, p) scratch of the eigenvalue bisection.
+    """
+
+    x2d: np.ndarray
+    xd2d: np.ndarray
+    xdd2d: np.ndarray
+    xt: np.ndarray
+    xtd: np.ndarray
+    r: np.ndarray
+    tau21: np.ndarray
+    tau22: np.ndarray
+    a_cmd: np.ndarray
+    bvec: np.ndarray
+    u2: np.ndarray
+    lam_d: np.ndarray
+    corr: np.ndarray
+    inert: np.ndarray
+    pi_f: np.ndarray
+    u1: np.ndarray
+    integral: np.ndarray
+    gamma_d: np.ndarray
+    vd: np.ndarray
+    ad: np.ndarray
+    qdd_cmd: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    history: np.ndarray
+    history_t: np.ndarray
+    V: np.ndarray
+    rho: np.ndarray
+    width: np.ndarray
+    m2_min: np.ndarray
+    chattering_time: np.ndarray
+    steps: np.ndarray
+    history_count: np.ndarray
+    J1d: np.ndarray
+    J1dinv: np.ndarray
+    S: np.ndarray
+
+
+class ControllerArrays(NamedTuple):
+    """Everything a fused controller step reads and writes."""
+
+    cm: ConstraintModelArrays
+    part: PartitionArrays
+    motion: MotionArrays
+    cc: ControllerConstants
+    cw: ConstraintWork
+    cd: ConstraintWork
+    rw: ReducedWork
+    ctl: ControllerWork
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def controller_constants(ci, cf, oi, of, p, m, nth):
+    """Views of the controller's constants from (oi, of); returns (constants, oi, of)."""
+    flags, oi = take(ci, oi, 4)
+    alpha, of = take(cf, of, 1)
+    dt, of = take(cf, of, 1)
+    force_gain, of = take(cf, of, 1)
+    kp, of = take(cf, of, 1)
+    kd, of = take(cf, of, 1)
+    rho, of = take(cf, of, 1)
+    epsilon, of = take(cf, of, 1)
+    layer_rate, of = take(cf, of, 1)
+    layer_floor, of = take(cf, of, 1)
+    margin, of = take(cf, of, 1)
+    disturbance_bound, of = take(cf, of, 1)
+    omega_tol, of = take(cf, of, 1)
+    ramp_time, of = take(cf, of, 1)
+    Rinv, of = take2(cf, of, p, p)
+    T12, of = take2(cf, of, p, p)
+    GA, of = take2(cf, of, p, p)
+    K, of = take2(cf, of, p, p)
+    theta, of = take(cf, of, nth)
+    lam_value, of = take(cf, of, m)
+    cc = ControllerConstants(
+        flags,
+        alpha,
+        dt,
+        force_gain,
+        kp,
+        kd,
+        rho,
+        epsilon,
+        layer_rate,
+        layer_floor,
+        margin,
+        disturbance_bound,
+        omega_tol,
+        ramp_time,
+        Rinv,
+        T12,
+        GA,
+        K,
+        theta,
+        lam_value,
+    )
+    return cc, oi, of
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def controller_work(w, ow, n, m, p):
+    """Views of the controller's work arrays from ow; returns (ControllerWork, ow)."""
+    x2d, ow = take(w, ow, p)
+    xd2d, ow = take(w, ow, p)
+    xdd2d, ow = take(w, ow, p)
+    xt, ow = take(w, ow, p)
+    xtd, ow = take(w, ow, p)
+    r, ow = take(w, ow, p)
+    tau21, ow = take(w, ow, p)
+    tau22, ow = take(w, ow, p)
+    a_cmd, ow = take(w, ow, p)
+    bvec, ow = take(w, ow, p)
+    u2, ow = take(w, ow, p)
+    lam_d, ow = take(w, ow, m)
+    corr, ow = take(w, ow, m)
+    inert, ow = take(w, ow, m)
+    pi_f, ow = take(w, ow, m)
+    u1, ow = take(w, ow, m)
+    integral, ow = take(w, ow, m)
+    gamma_d, ow = take(w, ow, m)
+    vd, ow = take(w, ow, n)
+    ad, ow = take(w, ow, n)
+    qdd_cmd, ow = take(w, ow, n)
+    qd, ow = take(w, ow, n)
+    tau, ow = take(w, ow, n)
+    history, ow = take2(w, ow, 3, n)
+    history_t, ow = take(w, ow, 3)
+    V, ow = take(w, ow, 1)
+    rho, ow = take(w, ow, 1)
+    width, ow = take(w, ow, 1)
+    m2_min, ow = take(w, ow, 1)
+    chattering_time, ow = take(w, ow, 1)
+    steps, ow = take(w, ow, 1)
+    history_count, ow = take(w, ow, 1)
+    J1d, ow = take2(w, ow, m, m)
+    J1dinv, ow = take2(w, ow, m, m)
+    S, ow = take2(w, ow, p, p)
+    ctl = ControllerWork(
+        x2d,
+        xd2d,
+        xdd2d,
+        xt,
+        xtd,
+        r,
+        tau21,
+        tau22,
+        a_cmd,
+        bvec,
+        u2,
+        lam_d,
+        corr,
+        inert,
+        pi_f,
+        u1,
+        integral,
+        gamma_d,
+        vd,
+        ad,
+        qdd_cmd,
+        qd,
+        tau,
+        history,
+        history_t,
+        V,
+        rho,
+        width,
+        m2_min,
+        chattering_time,
+        steps,
+        history_count,
+        J1d,
+        J1dinv,
+        S,
+    )
+    return ctl, ow
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def controller_layout(ci, cf, w):
+    """The layout of a fused controller (header k, m, n, p, K spline intervals, nθ)."""
+    k, m, n, p, K, nth = ci[0], ci[1], ci[2], ci[3], ci[4], ci[5]
+    cm, oi, of = constraint_model(ci, cf, 6, 0, k, m, n)
+    part, oi = partition_model(ci, oi, m, p)
+    motion, oi, of = motion_arrays(ci, cf, oi, of, p, K)
+    cc, oi, of = controller_constants(ci, cf, oi, of, p, m, nth)
+    cw, ow = constraint_work(w, 0, k, m, n)
+    cd, ow = constraint_work(w, ow, k, m, n)
+    rw, ow = reduced_work(w, ow, n, m, p)
+    ctl, ow = controller_work(w, ow, n, m, p)
+    return ControllerArrays(cm, part, motion, cc, cw, cd, rw, ctl), oi, of, ow
+
+
+# ------------------------------------------------------------------- compiled formulas
+@njit(cache=True, inline="always", error_model="numpy")
+def motion_law(rw, cc, ctl):
+    r"""u2* of (36) without τ22 into ``ctl.u2``, with r (25), τ21 (53) and V (42).
+
+    .. math::
+
+        u_2^* = M_2^*(\ddot x_{2d} - \tfrac{\Gamma}{\alpha}\dot{\tilde x}_2)
+              + C_2^*(\dot x_{2d} - \tfrac{\Gamma}{\alpha}\tilde x_2) + G_2^*
+              + \tfrac{1}{\alpha}\tau_{21}
+    """
+    p = ctl.xt.shape[0]
+    alpha = cc.alpha[0]
+    filtered_error_into(alpha, cc.T12, ctl.xtd, ctl.xt, ctl.r)
+    optimal_term_into(cc.Rinv, ctl.r, ctl.tau21)
+    for i in range(p):
+        ga = 0.0
+        gb = 0.0
+        for j in range(p):
+            ga += cc.GA[i, j] * ctl.xtd[j]
+            gb += cc.GA[i, j] * ctl.xt[j]
+        ctl.a_cmd[i] = ctl.xdd2d[i] - ga
+        ctl.bvec[i] = ctl.xd2d[i] - gb
+    for i in range(p):
+        acc = rw.G2[i] + ctl.tau21[i] / alpha
+        for j in range(p):
+            acc += rw.M2[i, j] * ctl.a_cmd[j] + rw.C2[i, j] * ctl.bvec[j]
+        ctl.u2[i] = acc
+    ctl.V[0] = lyapunov_value(rw.M2, cc.K, ctl.r, ctl.xt)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def computed_torque_law(rw, cc, ctl, xdot2):
+    r"""The computed-torque baseline: :math:`u_2^* = M_2^*(\ddot x_{2d} - K_d\dot{\tilde x}_2
+    - K_p\tilde x_2) + C_2^*\dot x_2 + G_2^*`; ``a_cmd`` is the bracket."""
+    p = ctl.xt.shape[0]
+    kp, kd = cc.kp[0], cc.kd[0]
+    for i in range(p):
+        ctl.a_cmd[i] = ctl.xdd2d[i] - kd * ctl.xtd[i] - kp * ctl.xt[i]
+        ctl.tau21[i] = 0.0
+    for i in range(p):
+        acc = rw.G2[i]
+        for j in range(p):
+            acc += rw.M2[i, j] * ctl.a_cmd[j] + rw.C2[i, j] * xdot2[j]
+        ctl.u2[i] = acc
+    ctl.V[0] = np.nan
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def feed_forward(rw, part, ctl, tau_d, G_d):
+    r"""The feed-forward of (20) into ``ctl.inert``: :math:`[\mathrm{RNEA}(q, v_d,
+    T_2\ddot x_{2d}) - G(q)]_{q_1} - M_{q_1q_1}J_1^{-1}\gamma_d + G(\Omega(x_{2d}))_{q_1}`."""
+    m = part.f_idx.shape[0]
+    for i in range(m):
+        acc = 0.0
+        for j in range(m):
+            acc += rw.J1inv[i, j] * ctl.gamma_d[j]
+        ctl.corr[i] = acc
+    for i in range(m):
+        fi = part.f_idx[i]
+        acc = 0.0
+        for j in range(m):
+            acc += rw.M[fi, part.f_idx[j]] * ctl.corr[j]
+        ctl.inert[i] = tau_d[fi] - acc - rw.G[fi] + G_d[fi]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def assemble_torque(rw, part, ctl, tau2, alpha):
+    r"""τ from u1* = τ[q1] and u2* = T2ᵀ τ (with the robust term ``tau2``/α added to u2*):
+    τ[q2] = u2* − (∂Ω/∂q2)ᵀ u1*."""
+    m, p = part.f_idx.shape[0], part.p_idx.shape[0]
+    for i in range(m):
+        ctl.tau[part.f_idx[i]] = ctl.u1[i]
+    for j in range(p):
+        acc = 0.0
+        for i in range(m):
+            acc += rw.T2[part.f_idx[i], j] * ctl.u1[i]
+        ctl.tau[part.p_idx[j]] = ctl.u2[j] + tau2[j] / alpha - acc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def predict_desired_configuration(t, q, part, rw, ctl):
+    r"""A first guess of Ω(x2d(t)) into ``ctl.qd``: q2 = x2d and q1 extrapolated from the
+    previous ticks' solutions (quadratic with three, linear with two, at equal steps), else
+    the first-order guess :math:`q_1 + \partial\Omega/\partial q_2\,(x_{2d} - x_2)`."""
+    n = q.shape[0]
+    m, p = part.f_idx.shape[0], part.p_idx.shape[0]
+    count = int(ctl.history_count[0])
+    ht = ctl.history_t
+    dt0 = t - ht[0]
+    regular = count >= 2 and dt0 > 0.0 and abs((ht[0] - ht[1]) - dt0) <= 1e-9 * (1.0 + dt0)
+    regular3 = regular and count >= 3 and abs((ht[1] - ht[2]) - dt0) <= 1e-9 * (1.0 + dt0)
+    for i in range(n):
+        ctl.qd[i] = q[i]
+    if regular3:
+        for i in range(m):
+            f = part.f_idx[i]
+            ctl.qd[f] = 3.0 * ctl.history[0, f] - 3.0 * ctl.history[1, f] + ctl.history[2, f]
+    elif regular:
+        for i in range(m):
+            f = part.f_idx[i]
+            ctl.qd[f] = 2.0 * ctl.history[0, f] - ctl.history[1, f]
+    else:
+        for i in range(m):
+            f = part.f_idx[i]
+            acc = 0.0
+            for j in range(p):
+                acc += rw.T2[f, j] * (ctl.x2d[j] - q[part.p_idx[j]])
+            ctl.qd[f] = q[f] + acc
+    for j in range(p):
+        ctl.qd[part.p_idx[j]] = ctl.x2d[j]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def remember_desired_configuration(t, ctl):
+    """Push the converged Ω(x2d(t)) into the history (newest first)."""
+    n = ctl.qd.shape[0]
+    for r in range(2, 0, -1):
+        ctl.history_t[r] = ctl.history_t[r - 1]
+        for i in range(n):
+            ctl.history[r, i] = ctl.history[r - 1, i]
+    ctl.history_t[0] = t
+    for i in range(n):
+        ctl.history[0, i] = ctl.qd[i]
+    ctl.history_count[0] = min(ctl.history_count[0] + 1.0, 3.0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def smallest_eigenvalue(A, S):
+    r"""λmin of a small symmetric positive semi-definite A, by bisection on the
+    positive-definiteness of A − sI (a Cholesky attempt in the scratch S per step; 60 steps
+    from [0, trace A] give ~1e-18 relative resolution). Returns 0 when A is not PD."""
+    n = A.shape[0]
+    if n == 1:
+        return A[0, 0]
+    lo, hi = 0.0, 0.0
+    for i in range(n):
+        hi += A[i, i]
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        pd = True
+        for j in range(n):
+            s = A[j, j] - mid
+            for k in range(j):
+                s -= S[j, k] * S[j, k]
+            if not s > 0.0:
+                pd = False
+                break
+            S[j, j] = math.sqrt(s)
+            for i in range(j + 1, n):
+                t = A[i, j]
+                for k in range(j):
+                    t -= S[i, k] * S[j, k]
+                S[i, j] = t / S[j, j]
+        if pd:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def predict_chattering(t, rw, cc, ctl, rho, width):
+    r"""Record (once) the time at which εφ(t) falls below the sampled-stability limit
+    :math:`\rho^2\Delta t/(2\lambda_{\min}(M_2^*))` (see robust.chattering_limit);
+    λmin(M2*) is refreshed every EIG_PERIOD ticks."""
+    if ctl.chattering_time[0] >= 0.0:
+        return
+    steps = int(ctl.steps[0])
+    if steps % EIG_PERIOD == 0 or not ctl.m2_min[0] > 0.0:
+        ctl.m2_min[0] = smallest_eigenvalue(rw.M2, ctl.S)
+    lam = ctl.m2_min[0]
+    if lam > 0.0:
+        limit = rho * rho * cc.dt[0] / (2.0 * lam)
+        if width < limit:
+            ctl.chattering_time[0] = t
+
+
+# --------------------------------------------------------------------------- the classes
+_EMPTY1 = np.zeros(0)
+_EMPTY2 = np.zeros((0, 0))
+
+
+class _FusedStep:
+    """The fused step shared by the Mnif and computed-torque controllers.
+
+    Owns its Pinocchio Data (of the nominal model) and its packed arrays; the reduced model
+    it is given provides the constraint's constants and the partition (frozen at
+    :meth:`reset`).
+    """
 
     dynamics: ReducedDynamics
+    reference: TaskReference
+    rate: float
+    name: str
+    chattering_time: float | None
 
-    def compute(self, t: ReducedTerms, x2d: np.ndarray, xd2d: np.ndarray, xdd2d: np.ndarray):
-        dyn = self.dynamics
-        model, data = dyn.robot.model, dyn.data
-        part = t.partition
-        f = part.f_idx
-        v_d = t.T2 @ xd2d
-        gamma_d = dyn.constraint.compute_drift(data, t.q, v_d)
-        a_d = t.T2 @ xdd2d
-        a_d[f] -= t.J1inv @ gamma_d
-        inertial = pin.rnea(model, data, t.q, v_d, a_d).take(f) - t.G1
-        return inertial + self._gravity_at_desired(t, x2d)
+    def _build(
+        self,
+        law: int,
+        gains: RiccatiGains | None,
+        force_gain: float,
+        robust: RobustTerm | None,
+        rho_bound: RegressorBound | None,
+        kp: float,
+        kd: float,
+    ) -> None:
+        from .. import compiled
 
-    def _gravity_at_desired(self, t: ReducedTerms, x2d: np.ndarray) -> np.ndarray:
-        """G1*(x2d) = G(Ω(x2d), x2d)[q1]: Newton for Ω(x2d), warm-started at the measured q1."""
         dyn = self.dynamics
-        part = t.partition
-        f = part.f_idx
-        # first-order guess on the manifold, q1 += ∂Ω/∂q2 (x2d − x2), then Newton (chord-free)
-        qd = t.q.copy()
-        dx = x2d - t.x2
-        qd[part.p_idx] = x2d
-        qd[f] += t.T2.take(f, axis=0) @ dx
-        cs = dyn.constraint
-        for _ in range(4):
-            phi, J = cs.compute_jacobian(qd)
-            if absmax(phi) <= 1e-11:
+        self._law = law
+        self._gains = gains
+        self._force_gain = force_gain
+        self._robust = robust
+        self._rho_bound = rho_bound
+        self._kp, self._kd = kp, kd
+        self.dt = 1.0 / self.rate
+        self._kernels = compiled.loop()
+        self._model = dyn.robot.model
+        self._data = self._model.createData()
+        self._frames_q = FrameInputs(self._model, dyn.constraint.frame_ids)
+        self._frames_d = FrameInputs(self._model, dyn.constraint.frame_ids)
+        self._packed: Any = None
+        self._ready = False
+        self._steps = 0
+
+    def _setup(self) -> None:
+        """Pack the constants (after the partition is frozen)."""
+        dyn = self.dynamics
+        part = dyn.partition
+        assert part is not None
+        n, m = dyn.n, dyn.m
+        p = n - m
+        parts = self.reference.motion.pack()
+        K = parts.breaks.size - 1
+        bound = self._rho_bound
+        nth = 0 if bound is None else int(np.asarray(bound.theta_bound).size)
+        packed = allocate(controller_layout, [dyn.constraint.k, m, n, p, K, nth], work=True)
+        a: ControllerArrays = packed.views
+        dyn.constraint.fill_model(a.cm)
+        a.part.f_idx[:] = part.force
+        a.part.p_idx[:] = part.position
+        fill_motion(a.motion, parts)
+        cc = a.cc
+        robust = self._robust
+        cc.flags[0] = self._law
+        cc.flags[1] = 1 if robust is not None else 0
+        cc.flags[2] = 1 if (robust is not None and bound is not None) else 0
+        cc.flags[3] = LAYER_CODES[robust.layer.kind] if robust is not None else 0
+        g = self._gains
+        cc.alpha[0] = g.alpha if g is not None else 1.0
+        cc.dt[0] = self.dt
+        cc.force_gain[0] = self._force_gain
+        cc.kp[0], cc.kd[0] = self._kp, self._kd
+        if robust is not None:
+            cc.rho[0] = robust.rho
+            cc.epsilon[0] = robust.epsilon
+            cc.layer_rate[0] = robust.layer.rate
+            cc.layer_floor[0] = robust.layer.floor
+        if bound is not None:
+            cc.margin[0] = bound.margin
+            cc.disturbance_bound[0] = bound.disturbance_bound
+            cc.theta[:] = np.asarray(bound.theta_bound, dtype=float).reshape(-1)
+        cc.omega_tol[0] = OMEGA_TOL
+        cc.ramp_time[0] = self.reference.force.ramp_time
+        value = np.asarray(self.reference.force.value, dtype=float).reshape(-1)
+        if value.size != m:
+            raise StateError(f"the desired force has {value.size} values for {m} rows")
+        cc.lam_value[:] = value
+        if g is not None:
+            cc.Rinv[:] = g.Rinv
+            cc.T12[:] = g.T12
+            cc.GA[:] = g.T12 / g.alpha
+            cc.K[:] = g.K
+        self._packed = packed
+        self._a = a
+        self._zero = np.zeros(n)
+        self._Ydummy = np.zeros((n, max(nth, 1)))
+        self._shape = (n,)
+        self._mshape = (m,)
+        self._ready = True
+
+    def reset(self, q0: np.ndarray) -> None:
+        """Zero the controller's state (force integral, Ω history, chattering) and freeze the
+        partition chosen at q0."""
+        self.dynamics.freeze_partition(np.asarray(q0, dtype=float))
+        self._setup()
+        self.chattering_time = None
+        self._a.ctl.chattering_time[0] = -1.0
+        self._steps = 0
+
+    def warm_up(self, q0: np.ndarray, v0: np.ndarray, lam: np.ndarray) -> None:
+        """Run one step (compiling the kernels, or loading them from the cache), then reset:
+        the controller's state is as after :meth:`reset`."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ChatteringWarning)
+            self.step(0.0, q0, v0, lam)
+        self.reset(q0)
+
+    @property
+    def integral(self) -> np.ndarray:
+        """∫(λd − λ) dt (m,) [N s], the force loop's state (a copy)."""
+        if not self._ready:
+            return np.zeros(self.dynamics.m)
+        return self._a.ctl.integral.copy()
+
+    def step(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> ControlStep:
+        """Torques for the measured state (q, v) and multipliers λ at time t [s]."""
+        if not self._ready:  # step before reset: choose and freeze the partition here
+            self.reset(np.asarray(q, dtype=float))
+        self.compute_torque(t, q, v, lam)
+        ctl = self._a.ctl
+        robust = self._robust is not None
+        return ControlStep(
+            ctl.tau.copy(),
+            ctl.x2d.copy(),
+            ctl.lam_d.copy(),
+            float(ctl.V[0]),
+            float(ctl.rho[0]) if robust else 0.0,
+            float(ctl.width[0]) if robust else math.nan,
+        )
+
+    def compute_torque(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> None:
+        """The step without packaging its result (read it from :attr:`arrays`): for loops."""
+        if not (
+            type(q) is np.ndarray
+            and q.shape == self._shape
+            and q.dtype == np.float64
+            and type(v) is np.ndarray
+            and v.shape == self._shape
+            and v.dtype == np.float64
+            and q.flags.c_contiguous
+            and v.flags.c_contiguous
+        ):
+            q, v = check_state(self.dynamics.robot, q, v)
+        if type(lam) is not np.ndarray or lam.dtype != np.float64 or lam.shape != self._mshape:
+            lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), self._mshape))
+        model, data, k = self._model, self._data, self._kernels
+        fr, fd = self._frames_q, self._frames_d
+        pk = self._packed
+        ci, cf, w = pk.ci, pk.cf, pk.w
+        ctl = self._a.ctl
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
+        M = pin.crba(model, data, q)
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        G = pin.computeGeneralizedGravity(model, data, q)
+        status = k.controller_terms(t, q, v, H4, J6, dJ6, M, C, G, ci, cf, w)
+        if status:
+            self._fail(status)
+        pin.forwardKinematics(model, data, q, ctl.vd, self._zero)
+        A6, V6 = fr.motions(data)
+        tau_d = pin.rnea(model, data, q, ctl.vd, ctl.ad)
+        Y = (
+            pin.computeJointTorqueRegressor(model, data, q, v, ctl.qdd_cmd)
+            if self._a.cc.flags[2]
+            else self._Ydummy
+        )
+        qd = ctl.qd
+        for _ in range(6):
+            pin.forwardKinematics(model, data, qd)
+            Hd = fd.placements(data)
+            G_d = pin.computeGeneralizedGravity(model, data, qd)
+            status = k.controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w)
+            if status != KernelStatus.NEWTON_NEEDED:
                 break
-            qd[f] -= invert_small(J.take(f, axis=1)) @ phi
+            pin.computeJointJacobians(model, data, qd)
+            status = k.controller_newton(fd.placements(data), fd.jacobians(data), ci, cf, w)
+            if status not in (KernelStatus.OK, KernelStatus.NEWTON_NEEDED):
+                break
         else:
-            qd = dyn.solve_omega(qd).q
-        G = pin.computeGeneralizedGravity(dyn.robot.model, dyn.data, qd)
-        return G.take(f)
+            qd[:] = self.dynamics.solve_omega(qd.copy()).q
+            pin.forwardKinematics(model, data, qd)
+            Hd = fd.placements(data)
+            G_d = pin.computeGeneralizedGravity(model, data, qd)
+            ctl.history_count[0] = 0.0  # the iteration failed: do not extrapolate from it
+            self._a.cc.omega_tol[0] = 1e300  # accept this solution ...
+            status = k.controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w)
+            self._a.cc.omega_tol[0] = OMEGA_TOL  # ... then demand the tolerance again
+        if status:
+            self._fail(status)
+        self._steps += 1
+        if self.chattering_time is None and ctl.chattering_time[0] >= 0.0:
+            self._warn_chattering(float(ctl.chattering_time[0]))
 
+    @property
+    def arrays(self) -> ControllerArrays:
+        """The packed arrays of the last step (views; valid until the next step)."""
+        return self._a
 
-def _assemble_torque(t: ReducedTerms, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
-    """τ from u1* = τ[q1] and u2* = T2ᵀ τ: τ[q2] = u2* − (∂Ω/∂q2)ᵀ u1*."""
-    part = t.partition
-    tau = np.empty(t.v.size)
-    f, p = part.f_idx, part.p_idx
-    tau[f] = u1
-    tau[p] = u2 - t.T2.take(f, axis=0).T @ u1
-    return tau
+    def _warn_chattering(self, t: float) -> None:
+        ctl = self._a.ctl
+        self.chattering_time = t
+        rho, width, lam = float(ctl.rho[0]), float(ctl.width[0]), float(ctl.m2_min[0])
+        limit = rho * rho * self.dt / (2.0 * lam)
+        warnings.warn(
+            f"t = {t:.3f} s: the robust term's boundary layer eps*phi(t) = {width:.3g} fell "
+            f"below the sampled-stability limit rho^2 dt / (2 lambda_min(M2*)) = {limit:.3g} "
+            f"(rho = {rho:.3g} N m, lambda_min(M2*) = {lam:.3g} kg m^2): the sampled controller "
+            "will chatter",
+            ChatteringWarning,
+            stacklevel=4,
+        )
+
+    def _fail(self, status: int) -> None:
+        a = self._a
+        if status == KernelStatus.NON_FINITE:
+            raise StateError("q or v has NaN or infinite entries (or absurdly large ones)")
+        if status == KernelStatus.SINGULAR_PARTITION:
+            part = self.dynamics.partition
+            raise singular_partition_error(float(a.rw.cond[0]), part.force_names if part else [])
+        if status == KernelStatus.SINGULAR_POINT:
+            bad = int(max(a.cw.scratch[7], a.cd.scratch[7]))
+            kind = self.dynamics.constraint.constraints[bad].surface.surface_kind
+            raise singular_point_error(kind)
+        if status == KernelStatus.INVALID_RHO:
+            raise InvalidGains(
+                "robust_parameter",
+                f"rho = {float(a.ctl.rho[0])!r} is invalid; rho must be finite and ≥ 0",
+            )
+        raise StateError(f"the controller step failed ({KernelStatus(status).name})")
 
 
 @dataclass(eq=False)
-class MnifController:
+class MnifController(_FusedStep):
     """The paper's controller: optimal (53) + robust (62) motion law (36), force PI loop (20).
 
     Args:
@@ -131,7 +807,7 @@ class MnifController:
 
     Attributes:
         chattering_time: Time [s] at which εφ(t) fell below the sampled-stability limit
-            α ρ² Δt / (2 λmin(M2*)) (DESIGN §4), or None.
+            ρ² Δt / (2 λmin(M2*)) (DESIGN §4), or None.
     """
 
     dynamics: ReducedDynamics
@@ -145,81 +821,28 @@ class MnifController:
     chattering_time: float | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate) and self.rate > 0):
+        if not (isinstance(self.rate, int | float) and math.isfinite(self.rate) and self.rate > 0):
             raise InvalidGains("rate", f"control rate must be > 0 Hz, got {self.rate}")
+        if not (math.isfinite(self.force_gain) and self.force_gain > 0.0):
+            raise InvalidGains(
+                "force_gain",
+                f"force gain K_lambda = {self.force_gain} must be > 0 (the paper: ~20)",
+            )
         p = self.dynamics.n - self.dynamics.m
         if self.gains.p != p:
             raise InvalidGains(
                 "shape", f"gains are for p = {self.gains.p} position coordinates, the model has {p}"
             )
-        self.dt = 1.0 / self.rate
-        self.force = ForceLoop(self.force_gain, self.dynamics.m)
-        self._ff = _ForceFeedForward(self.dynamics)
-        self._GammaA = self.gains.T12 / self.gains.alpha
-        self._m2_min = math.nan
-        self._steps = 0
-
-    def reset(self, q0: np.ndarray) -> None:
-        """Zero the controller's state and freeze the partition chosen at q0."""
-        dyn = self.dynamics
-        dyn.freeze_partition(q0)
-        self.force.reset()
-        self.chattering_time = None
-        self._steps = 0
-
-    def step(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> ControlStep:
-        """Torques for the measured state (q, v) and multipliers λ at time t [s]."""
-        terms = self.dynamics.compute(q, v)
-        ref = self.reference
-        x2d, xd2d, xdd2d = ref.motion.sample(t)
-        lam_d = ref.force.sample(t)
-        g = self.gains
-        alpha = g.alpha
-        p_idx = terms.partition.p_idx
-        xt = q.take(p_idx) - x2d
-        xtd = v.take(p_idx) - xd2d
-        GA = self._GammaA
-        r = alpha * xtd + g.T12 @ xt
-        tau2 = -(g.Rinv @ r)  # (53)
-        rho, width = 0.0, math.nan
-        a_cmd = xdd2d - GA @ xtd
-        if self.robust is not None:
-            rho = self.robust.rho
-            if self.rho_bound is not None:
-                qdd_cmd = terms.T2 @ a_cmd + terms.dT2 @ terms.xdot2
-                model = self.dynamics.robot.model
-                rho = self.rho_bound.compute(model, self.dynamics.data, q, v, qdd_cmd, terms.T2)
-            width = self.robust.width(t)
-            tau2 = tau2 + self.robust(t, r, rho)  # (62)
-            self._check_chattering(t, terms.M2, rho, width)
-        u2 = terms.M2 @ a_cmd + terms.C2 @ (xd2d - GA @ xt) + terms.G2 + tau2 / alpha  # (36)
-        u1 = terms.J1.T @ self.force.update(lam_d, lam, self.dt)
-        u1 = u1 + self._ff.compute(terms, x2d, xd2d, xdd2d)  # (20)
-        V = 0.5 * float(r @ terms.M2 @ r) + 0.5 * float(xt @ g.K @ xt)
-        self._steps += 1
-        return ControlStep(_assemble_torque(terms, u1, u2), x2d, lam_d, V, rho, width)
-
-    def _check_chattering(self, t: float, M2: np.ndarray, rho: float, width: float) -> None:
-        """Warn (once) and record t when εφ(t) falls below ρ²Δt / (2 λmin(M2*)) (DESIGN §4)."""
-        if self.chattering_time is not None:
-            return
-        if self._steps % 50 == 0 or not math.isfinite(self._m2_min):
-            self._m2_min = float(M2[0, 0]) if M2.shape[0] == 1 else float(np.linalg.eigvalsh(M2)[0])
-        limit = rho * rho * self.dt / (2.0 * self._m2_min)  # chattering_limit, unvalidated
-        if width < limit:
-            self.chattering_time = t
-            warnings.warn(
-                f"t = {t:.3f} s: the robust term's boundary layer eps*phi(t) = {width:.3g} fell "
-                f"below the sampled-stability limit rho^2 dt / (2 lambda_min(M2*)) = {limit:.3g}: "
-                "the sampled controller will chatter; use a constant or floored layer "
-                '(e.g. layer = "constant") or a higher rate',
-                ChatteringWarning,
-                stacklevel=3,
+        if self.reference.motion.p != p:
+            raise InvalidGains(
+                "shape",
+                f"the reference moves {self.reference.motion.p} coordinates, the model has {p}",
             )
+        self._build(LAW_MNIF, self.gains, self.force_gain, self.robust, self.rho_bound, 0.0, 0.0)
 
 
 @dataclass(eq=False)
-class ComputedTorqueController:
+class ComputedTorqueController(_FusedStep):
     """Baseline: computed torque with a PD on x̃2 and the force feed-forward (no integral).
 
     u2* = M2*(ẍ2d − Kd ẋ̃2 − Kp x̃2) + C2* ẋ2 + G2*, u1* = −J1ᵀ λd + feed-forward of (20).
@@ -244,24 +867,7 @@ class ComputedTorqueController:
         for what, value in (("kp", self.kp), ("kd", self.kd), ("rate", self.rate)):
             if not (math.isfinite(value) and value > 0):
                 raise InvalidGains(what, f"computed-torque {what} must be > 0, got {value}")
-        self._ff = _ForceFeedForward(self.dynamics)
-
-    def reset(self, q0: np.ndarray) -> None:
-        """Freeze the partition chosen at q0."""
-        dyn = self.dynamics
-        dyn.freeze_partition(q0)
-
-    def step(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> ControlStep:
-        """Torques for the measured state at time t [s] (λ is not used: feed-forward only)."""
-        terms = self.dynamics.compute(q, v)
-        x2d, xd2d, xdd2d = self.reference.motion.sample(t)
-        lam_d = self.reference.force.sample(t)
-        p_idx = terms.partition.p_idx
-        xt = q.take(p_idx) - x2d
-        xtd = v.take(p_idx) - xd2d
-        u2 = terms.M2 @ (xdd2d - self.kd * xtd - self.kp * xt) + terms.C2 @ terms.xdot2 + terms.G2
-        u1 = -(terms.J1.T @ lam_d) + self._ff.compute(terms, x2d, xd2d, xdd2d)
-        return ControlStep(_assemble_torque(terms, u1, u2), x2d, lam_d, math.nan, 0.0, math.nan)
+        self._build(LAW_COMPUTED_TORQUE, None, 1.0, None, None, float(self.kp), float(self.kd))
 
 
 @dataclass(eq=False)
@@ -283,7 +889,6 @@ class OpenLoopController:
         dyn = self.dynamics
         dyn.freeze_partition(q0)
         self._m = dyn.m
-        self._x2 = q0.take(dyn.partition.p_idx) if dyn.partition is not None else q0
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> ControlStep:
         """τ(t); x2d is reported as the current x2 (there is no reference)."""

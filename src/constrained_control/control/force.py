@@ -20,8 +20,18 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .gains import InvalidGains
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def force_loop_update(integral, lam_d, lam, dt, gain, out):
+    r"""One sample of the force PI loop (20): ∫λ̃ += (λd − λ) Δt (rectangle rule), then
+    ``out`` = −λd − Kλ ∫λ̃ (the bracket of (20)), all (m,) [N, N s]."""
+    for i in range(integral.shape[0]):
+        integral[i] = integral[i] + (lam_d[i] - lam[i]) * dt
+        out[i] = -lam_d[i] - gain * integral[i]
 
 
 @dataclass
@@ -59,5 +69,10 @@ class ForceLoop:
         Returns:
             The bracket of (20), −λd − Kλ ∫λ̃ dt (m,) [N].
         """
-        self.integral = self.integral + (lam_d - lam) * dt
-        return -lam_d - self.gain * self.integral
+        lam_d_ = np.ascontiguousarray(np.broadcast_to(lam_d, (self.m,)), dtype=float)
+        lam_ = np.ascontiguousarray(np.broadcast_to(lam, (self.m,)), dtype=float)
+        integral = self.integral.copy()
+        out = np.empty(self.m)
+        force_loop_update(integral, lam_d_, lam_, float(dt), float(self.gain), out)
+        self.integral = integral
+        return out

@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidGains
@@ -257,7 +258,15 @@ class RiccatiGains:
         Returns:
             ``(p,)`` r [rad/s].
         """
-        return self.alpha * xt_dot + self.T12 @ xt
+        out = np.empty(self.p)
+        filtered_error_into(
+            self.alpha,
+            self.T12,
+            np.ascontiguousarray(xt_dot, float),
+            np.ascontiguousarray(xt, float),
+            out,
+        )
+        return out
 
     def lyapunov_matrix(self, M2: FloatArray) -> FloatArray:
         r"""The Lyapunov matrix P of eq. (42) at reduced inertia M2.
@@ -295,9 +304,9 @@ class RiccatiGains:
             V [J].
         """
         p = self.p
-        xt = e[p:]
+        xt = np.ascontiguousarray(e[p:], float)
         r = self.filtered_error(e[:p], xt)
-        return 0.5 * float(r @ M2 @ r) + 0.5 * float(xt @ self.K @ xt)
+        return float(lyapunov_value(np.ascontiguousarray(M2, float), self.K, r, xt))
 
     def residual(self) -> float:
         r"""Relative residual of the algebraic Riccati equation (46).
@@ -332,7 +341,46 @@ def optimal_term(gains: RiccatiGains, r: FloatArray) -> FloatArray:
     Returns:
         ``(p,)`` τ21 [N·m], to be applied through :math:`T_{11}^{-1}` in the motion law (36).
     """
-    return -(gains.Rinv @ r)
+    out = np.empty(gains.p)
+    optimal_term_into(gains.Rinv, np.ascontiguousarray(r, float), out)
+    return out
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def filtered_error_into(alpha, T12, xt_dot, xt, out):
+    r"""The filtered error (25) into ``out`` (p,): :math:`r = \alpha\dot{\tilde x}_2 +
+    T_{12}\tilde x_2` [rad/s]."""
+    p = xt.shape[0]
+    for i in range(p):
+        acc = alpha * xt_dot[i]
+        for j in range(p):
+            acc += T12[i, j] * xt[j]
+        out[i] = acc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def optimal_term_into(Rinv, r, out):
+    r"""The optimal term (53) into ``out`` (p,): :math:`\tau_{21} = -R^{-1} r` [N m]."""
+    p = r.shape[0]
+    for i in range(p):
+        acc = 0.0
+        for j in range(p):
+            acc += Rinv[i, j] * r[j]
+        out[i] = -acc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def lyapunov_value(M2, K, r, xt):
+    r"""The Lyapunov function (42): :math:`V = \tfrac12 r^\top M_2^* r + \tfrac12
+    \tilde x_2^\top K \tilde x_2` [J]."""
+    p = r.shape[0]
+    a = 0.0
+    b = 0.0
+    for i in range(p):
+        for j in range(p):
+            a += r[i] * M2[i, j] * r[j]
+            b += xt[i] * K[i, j] * xt[j]
+    return 0.5 * a + 0.5 * b
 
 
 # --------------------------------------------------------------------------------------------

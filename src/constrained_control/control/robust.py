@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from constrained_control.control.gains import InvalidGains
@@ -37,6 +38,50 @@ __all__ = ["BoundaryLayer", "RobustTerm", "chattering_limit", "robust_term"]
 FloatArray = NDArray[np.float64]
 LayerKind = Literal["exponential", "constant", "exponential_floor"]
 _KINDS = ("exponential", "constant", "exponential_floor")
+#: The code of each boundary-layer kind in the compiled loop.
+LAYER_CODES = {"constant": 0, "exponential": 1, "exponential_floor": 2}
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def layer_profile(code, rate, floor, t):
+    r"""φ(t) of a boundary layer (``code`` from :data:`LAYER_CODES`): 1 (constant),
+    :math:`e^{-\lambda t}` (exponential), :math:`\max(e^{-\lambda t}, \varphi_{\min})`
+    (exponential_floor); times before 0 count as 0."""
+    if code == 0:
+        return 1.0
+    value = math.exp(-rate * t) if t > 0.0 else 1.0
+    if code == 2 and value < floor:
+        return floor
+    return value
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def robust_term_into(r, rho, width, out):
+    r"""The robust term (62) with μ = ρ r into ``out`` (p,):
+
+    .. math::
+
+        \tau_{22}^* = \begin{cases}
+            -\rho\, r/\|r\| & \rho\|r\| > \varepsilon\varphi \\
+            -\rho^2 r/(\varepsilon\varphi) & \rho\|r\| \le \varepsilon\varphi
+        \end{cases} \quad (62)
+
+    with ``width`` = εφ(t); r = 0 (or ρ = 0) gives 0, also at φ = 0.
+    """
+    p = r.shape[0]
+    rr = 0.0
+    for i in range(p):
+        rr += r[i] * r[i]
+    norm_r = math.sqrt(rr)
+    norm_mu = rho * norm_r
+    if norm_mu > width:
+        gain = -rho / norm_r
+    elif norm_mu == 0.0:
+        gain = 0.0
+    else:
+        gain = -rho * rho / width
+    for i in range(p):
+        out[i] = gain * r[i]
 
 
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
@@ -125,12 +170,7 @@ class BoundaryLayer:
         Returns:
             φ(t).
         """
-        if self.kind == "constant":
-            return 1.0
-        value = math.exp(-self.rate * t) if t > 0.0 else 1.0
-        if self.kind == "exponential_floor" and value < self.floor:
-            return self.floor
-        return value
+        return float(layer_profile(LAYER_CODES[self.kind], self.rate, self.floor, float(t)))
 
 
 def robust_term(r: FloatArray, rho: float, epsilon: float, phi: float) -> FloatArray:
@@ -156,14 +196,10 @@ def robust_term(r: FloatArray, rho: float, epsilon: float, phi: float) -> FloatA
     Returns:
         ``(p,)`` τ22 [N·m] (a new array).
     """
-    norm_r = math.sqrt(r.dot(r))
-    norm_mu = rho * norm_r
-    width = epsilon * phi
-    if norm_mu > width:
-        return (-rho / norm_r) * r
-    if norm_mu == 0.0:
-        return 0.0 * r
-    return (-rho * rho / width) * r
+    r_ = np.ascontiguousarray(r, dtype=float)
+    out = np.empty(r_.size)
+    robust_term_into(r_, float(rho), float(epsilon) * float(phi), out)
+    return out
 
 
 def chattering_limit(alpha: float, rho: float, dt: float, m2_min_eig: float) -> float:

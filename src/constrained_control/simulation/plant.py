@@ -9,10 +9,18 @@ The plant never uses the controller's reduced model. It evolves by the KKT form 
     \begin{bmatrix} \tau + p(t) - C\dot q - G \\
                     -\gamma - 2\omega_B J\dot q - \omega_B^2 \Phi \end{bmatrix},
 
-solved by ``pin.forwardDynamics`` (Cholesky of M and the Delassus matrix), with an optional
-Baumgarte term ω_B that pulls drift back to Φ = 0 (ω_B = 0 gives plain index reduction).
-Its robot is the perturbed URDF (:mod:`~constrained_control.simulation.perturb`), its
-constraint the same surfaces on the same frames.
+solved through the Cholesky factor L of M and the Delassus matrix :math:`D = J M^{-1} J^\top`
+(:func:`constrained_acceleration`, the same factorisation ``pin.forwardDynamics`` uses), with an
+optional Baumgarte term ω_B that pulls drift back to Φ = 0 (ω_B = 0 gives plain index
+reduction). M, C q̇ + G, the joint Jacobians and the joint kinematics come from one
+``pin.computeAllTerms`` per evaluation; the constraint rows from the parent joints'
+kinematics (:func:`constrained_control.constraint.joint_point`). Its robot is the perturbed
+URDF (:mod:`~constrained_control.simulation.perturb`), its constraint the same surfaces on the
+same frames.
+
+One control period is a classical Runge–Kutta step (or ``substeps`` of them) of
+(q̇, v̇) = (v, q̈(q, v, τ + p(t))) under the held torque: four evaluations, the first reusing
+the terms of the last one (:meth:`TruthPlant.advance`).
 """
 
 from __future__ import annotations
@@ -20,20 +28,48 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
-from .._fast import absmax
-from ..constraint import ConstraintSet, FrameConstraint
-from ..errors import (
-    InvalidDisturbance,
+from ..constraint import (
+    ConstraintModelArrays,
+    ConstraintSet,
+    ConstraintWork,
+    FrameConstraint,
+    check_state,
+    constraint_model,
+    constraint_work,
 )
+from ..errors import InvalidDisturbance, KernelStatus, StateError
+from ..layout import allocate, take, take2
 from ..reduced import ReducedDynamics
 from ..robot import Robot
+from ..surfaces import singular_point_error
 
 DisturbanceKind = Literal["none", "constant", "sine", "step"]
+_DISTURBANCE_CODES = {"none": 0, "constant": 1, "sine": 2, "step": 3}
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def disturbance_torque(code, value, amplitude, frequency, phase, time, t, out):
+    r"""p(t) into ``out`` (n,) [N m]: 0 (none), value (constant),
+    :math:`value + amplitude\,\sin(2\pi f t + \phi)` (sine), 0 before ``time`` and value
+    after (step)."""
+    n = out.shape[0]
+    if code == 0 or (code == 3 and t < time):
+        for i in range(n):
+            out[i] = 0.0
+        return
+    if code == 2:
+        s = math.sin(2.0 * math.pi * frequency * t + phase)
+        for i in range(n):
+            out[i] = value[i] + amplitude[i] * s
+        return
+    for i in range(n):
+        out[i] = value[i]
 
 
 @dataclass(frozen=True)
@@ -69,7 +105,7 @@ class Disturbance:
         time: float = 0.0,
     ) -> Disturbance:
         """Build with scalars broadcast to nv joints; validates shapes and finiteness."""
-        if kind not in ("none", "constant", "sine", "step"):
+        if kind not in _DISTURBANCE_CODES:
             raise InvalidDisturbance(
                 f"unknown disturbance kind {kind!r}; use none, constant, sine or step"
             )
@@ -88,15 +124,28 @@ class Disturbance:
             raise InvalidDisturbance("disturbance frequency, phase and time must be finite")
         return cls(kind, vec(value, "value"), vec(amplitude, "amplitude"), frequency, phase, time)
 
+    def _arrays(self, nv: int) -> tuple[np.ndarray, np.ndarray]:
+        value = np.zeros(nv) if self.value.size == 0 else np.asarray(self.value, float)
+        amp = np.zeros(nv) if self.amplitude.size == 0 else np.asarray(self.amplitude, float)
+        return np.ascontiguousarray(value), np.ascontiguousarray(amp)
+
     def torque(self, t: float) -> np.ndarray | None:
         """p(t) (nv,) [N m], or None when there is none."""
         if self.kind == "none":
             return None
-        if self.kind == "constant":
-            return self.value
-        if self.kind == "step":
-            return self.value if t >= self.time else None
-        return self.value + self.amplitude * math.sin(2 * math.pi * self.frequency * t + self.phase)
+        value, amp = self._arrays(max(self.value.size, self.amplitude.size))
+        out = np.empty(value.size)
+        disturbance_torque(
+            _DISTURBANCE_CODES[self.kind],
+            value,
+            amp,
+            float(self.frequency),
+            float(self.phase),
+            float(self.time),
+            float(t),
+            out,
+        )
+        return out
 
     def bound(self) -> float:
         """An upper bound of ‖p(t)‖ over all t [N m]."""
@@ -167,9 +216,271 @@ class PlantEvaluation(NamedTuple):
     tangency: float
 
 
+# ------------------------------------------------------------------------------ layouts
+class PlantConstants(NamedTuple):
+    """The plant's constants: ``flags`` (2,) disturbance code, baumgarte on;
+    ``scalars`` (5,) 2ω_B, ω_B², frequency, phase, step time; ``value``, ``amplitude`` (n,)."""
+
+    flags: np.ndarray
+    scalars: np.ndarray
+    value: np.ndarray
+    amplitude: np.ndarray
+
+
+class PlantWork(NamedTuple):
+    """The plant's work arrays (n joints, m rows).
+
+    Attributes:
+        qdd: (n,) q̈. lam: (m,) λ [N]. total: (n,) τ + p(t).
+        drift: (m,) γ + 2ω_B J v + ω_B² Φ. L: (n, n) Cholesky factor of M.
+        Y: (n, m) L⁻¹Jᵀ. D, LD: (m, m) the Delassus matrix and its factor.
+        free, tmp: (n,) M⁻¹(τ − C q̇ − G) and scratch; rhs: (m,) scratch.
+        q0, v0: (n,) the state at the start of an RK4 step; qs, vs: (n,) the state of the next
+            stage (what Pinocchio is evaluated at); sq, sv: (n,) the running RK4 sums.
+        tangency: (1,) |J v|∞ [m/s]; phi_max: (1,) |Φ|∞ [m].
+    """
+
+    qdd: np.ndarray
+    lam: np.ndarray
+    total: np.ndarray
+    drift: np.ndarray
+    L: np.ndarray
+    Y: np.ndarray
+    D: np.ndarray
+    LD: np.ndarray
+    free: np.ndarray
+    tmp: np.ndarray
+    rhs: np.ndarray
+    q0: np.ndarray
+    v0: np.ndarray
+    qs: np.ndarray
+    vs: np.ndarray
+    sq: np.ndarray
+    sv: np.ndarray
+    tangency: np.ndarray
+    phi_max: np.ndarray
+
+
+class PlantArrays(NamedTuple):
+    """Everything a plant evaluation reads and writes."""
+
+    cm: ConstraintModelArrays
+    pc: PlantConstants
+    cw: ConstraintWork
+    pw: PlantWork
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def plant_layout(ci, cf, w):
+    """The layout of a :class:`TruthPlant` (header k, m, n)."""
+    k, m, n = ci[0], ci[1], ci[2]
+    cm, oi, of = constraint_model(ci, cf, 3, 0, k, m, n)
+    flags, oi = take(ci, oi, 2)
+    scalars, of = take(cf, of, 5)
+    value, of = take(cf, of, n)
+    amplitude, of = take(cf, of, n)
+    cw, ow = constraint_work(w, 0, k, m, n)
+    qdd, ow = take(w, ow, n)
+    lam, ow = take(w, ow, m)
+    total, ow = take(w, ow, n)
+    drift, ow = take(w, ow, m)
+    L, ow = take2(w, ow, n, n)
+    Y, ow = take2(w, ow, n, m)
+    D, ow = take2(w, ow, m, m)
+    LD, ow = take2(w, ow, m, m)
+    free, ow = take(w, ow, n)
+    tmp, ow = take(w, ow, n)
+    rhs, ow = take(w, ow, m)
+    q0, ow = take(w, ow, n)
+    v0, ow = take(w, ow, n)
+    qs, ow = take(w, ow, n)
+    vs, ow = take(w, ow, n)
+    sq, ow = take(w, ow, n)
+    sv, ow = take(w, ow, n)
+    tangency, ow = take(w, ow, 1)
+    phi_max, ow = take(w, ow, 1)
+    pw = PlantWork(
+        qdd,
+        lam,
+        total,
+        drift,
+        L,
+        Y,
+        D,
+        LD,
+        free,
+        tmp,
+        rhs,
+        q0,
+        v0,
+        qs,
+        vs,
+        sq,
+        sv,
+        tangency,
+        phi_max,
+    )
+    return PlantArrays(cm, PlantConstants(flags, scalars, value, amplitude), cw, pw), oi, of, ow
+
+
+# ------------------------------------------------------------------- compiled formulas
+@njit(cache=True, inline="always", error_model="numpy")
+def constrained_acceleration(M, nle, total, J, drift, pw):
+    r"""q̈ and λ of the KKT system: :math:`M\ddot q = \tau_{tot} - b + J^\top\lambda`,
+    :math:`J\ddot q = -\gamma_B`, into ``pw.qdd``, ``pw.lam``.
+
+    With :math:`M = LL^\top`, :math:`Y = L^{-1}J^\top`, :math:`D = Y^\top Y = J M^{-1} J^\top`:
+    :math:`\ddot q_f = M^{-1}(\tau_{tot} - b)`, :math:`D\lambda = -\gamma_B - J\ddot q_f`,
+    :math:`\ddot q = \ddot q_f + L^{-\top} Y \lambda`. M's upper triangle is read. Returns
+    False when M or D is not positive definite.
+    """
+    n, m = M.shape[0], J.shape[0]
+    L = pw.L
+    for j in range(n):  # Cholesky of M (upper triangle: M[i, j] with i ≤ j)
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, n):
+            t = M[j, i]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / L[j, j]
+    for i in range(n):  # free acceleration: L Lᵀ q̈f = total − b
+        t = total[i] - nle[i]
+        for k in range(i):
+            t -= L[i, k] * pw.tmp[k]
+        pw.tmp[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = pw.tmp[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * pw.free[k]
+        pw.free[i] = t / L[i, i]
+    for c in range(m):  # Y = L⁻¹ Jᵀ
+        for i in range(n):
+            t = J[c, i]
+            for k in range(i):
+                t -= L[i, k] * pw.Y[k, c]
+            pw.Y[i, c] = t / L[i, i]
+    for a in range(m):  # D = Yᵀ Y and its Cholesky factor
+        for b in range(m):
+            acc = 0.0
+            for i in range(n):
+                acc += pw.Y[i, a] * pw.Y[i, b]
+            pw.D[a, b] = acc
+    for j in range(m):
+        s = pw.D[j, j]
+        for k in range(j):
+            s -= pw.LD[j, k] * pw.LD[j, k]
+        if not s > 0.0:
+            return False
+        pw.LD[j, j] = math.sqrt(s)
+        for i in range(j + 1, m):
+            t = pw.D[i, j]
+            for k in range(j):
+                t -= pw.LD[i, k] * pw.LD[j, k]
+            pw.LD[i, j] = t / pw.LD[j, j]
+    for a in range(m):  # rhs = −γ_B − J q̈f, then D λ = rhs
+        acc = -drift[a]
+        for i in range(n):
+            acc -= J[a, i] * pw.free[i]
+        pw.rhs[a] = acc
+    for i in range(m):
+        t = pw.rhs[i]
+        for k in range(i):
+            t -= pw.LD[i, k] * pw.lam[k]
+        pw.lam[i] = t / pw.LD[i, i]
+    for i in range(m - 1, -1, -1):
+        t = pw.lam[i]
+        for k in range(i + 1, m):
+            t -= pw.LD[k, i] * pw.lam[k]
+        pw.lam[i] = t / pw.LD[i, i]
+    for i in range(n):  # q̈ = q̈f + L⁻ᵀ (Y λ)
+        acc = 0.0
+        for a in range(m):
+            acc += pw.Y[i, a] * pw.lam[a]
+        pw.tmp[i] = acc
+    for i in range(n - 1, -1, -1):
+        t = pw.tmp[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * pw.tmp[k]
+        pw.tmp[i] = t / L[i, i]
+    for i in range(n):
+        pw.qdd[i] = pw.free[i] + pw.tmp[i]
+    return True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def baumgarte_drift(v, pc, cw, pw):
+    r"""γ_B = γ + 2ω_B J v + ω_B² Φ into ``pw.drift``, and |J v|∞, |Φ|∞."""
+    m, n = cw.J.shape[0], cw.J.shape[1]
+    k1, k2 = pc.scalars[0], pc.scalars[1]
+    tang = 0.0
+    phimax = 0.0
+    for i in range(m):
+        jv = 0.0
+        for j in range(n):
+            jv += cw.J[i, j] * v[j]
+        tang = max(tang, abs(jv))
+        phimax = max(phimax, abs(cw.phi[i]))
+        pw.drift[i] = cw.gamma[i] + k1 * jv + k2 * cw.phi[i]
+    pw.tangency[0] = tang if np.isfinite(tang) else np.inf
+    pw.phi_max[0] = phimax if np.isfinite(phimax) else np.inf
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def total_torque(t, tau, pc, pw):
+    """τ + p(t) into ``pw.total``."""
+    disturbance_torque(
+        pc.flags[0],
+        pc.value,
+        pc.amplitude,
+        pc.scalars[2],
+        pc.scalars[3],
+        pc.scalars[4],
+        t,
+        pw.total,
+    )
+    for i in range(tau.shape[0]):
+        pw.total[i] += tau[i]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def rk4_stage(stage, h, pw):
+    r"""Accumulate RK4 stage ``stage`` (1–4) whose derivative is (vs, qdd) and set the next
+    stage's state (qs, vs); after stage 4, (qs, vs) is the step's result
+
+    .. math:: y_1 = y_0 + \tfrac{h}{6}(k_1 + 2k_2 + 2k_3 + k_4).
+    """
+    n = pw.qdd.shape[0]
+    wgt = 1.0 if stage == 1 or stage == 4 else 2.0
+    for i in range(n):
+        if stage == 1:
+            pw.sq[i] = 0.0
+            pw.sv[i] = 0.0
+        pw.sq[i] += wgt * pw.vs[i]
+        pw.sv[i] += wgt * pw.qdd[i]
+    if stage == 4:
+        for i in range(n):
+            pw.qs[i] = pw.q0[i] + h / 6.0 * pw.sq[i]
+            pw.vs[i] = pw.v0[i] + h / 6.0 * pw.sv[i]
+        return
+    step = h if stage == 3 else 0.5 * h
+    for i in range(n):
+        vi = pw.vs[i]
+        pw.qs[i] = pw.q0[i] + step * vi
+        pw.vs[i] = pw.v0[i] + step * pw.qdd[i]
+
+
+# ------------------------------------------------------------------------------- class
 @dataclass(eq=False)
 class TruthPlant:
     """The real robot held on its constraint, driven by τ + p(t).
+
+    Owns its Pinocchio Data and its packed arrays; reads M, C q̇ + G, the joint Jacobians and
+    the joint kinematics from the Data's arrays after ``computeAllTerms``.
 
     Args:
         robot: The real (perturbed) robot.
@@ -184,56 +495,168 @@ class TruthPlant:
     baumgarte: float = 0.0
 
     def __post_init__(self) -> None:
-        self.constraint = ConstraintSet(self.robot, list(self.constraints))
-        self.data = self.robot.model.createData()
-        self.projector = ReducedDynamics(self.robot, self.constraint)
+        from .. import compiled
+
         if not (math.isfinite(self.baumgarte) and self.baumgarte >= 0):
             raise InvalidDisturbance(f"baumgarte must be >= 0 rad/s, got {self.baumgarte}")
-        self._k1 = 2.0 * self.baumgarte
-        self._k2 = self.baumgarte**2
-        self._last_q: np.ndarray | None = None
-        self._last_v: np.ndarray | None = None
-        self._last_terms: tuple[np.ndarray, np.ndarray, np.ndarray, float] = (
-            np.zeros(0),
-            np.zeros(0),
-            np.zeros(0),
-            0.0,
-        )
+        self.constraint = ConstraintSet(self.robot, list(self.constraints))
+        self.projector = ReducedDynamics(self.robot, self.constraint)
+        model = self.robot.model
+        self.model = model
+        self.data = model.createData()
+        n, m, k = model.nv, self.constraint.m, self.constraint.k
+        self._kernels = compiled.loop()
+        packed = allocate(plant_layout, [k, m, n], work=True)
+        self._packed = packed
+        a: PlantArrays = packed.views
+        self._a = a
+        self.constraint.fill_model(a.cm)
+        d = self.disturbance
+        if d.kind != "none" and max(d.value.size, d.amplitude.size) != n:
+            raise InvalidDisturbance(
+                f"the disturbance has {max(d.value.size, d.amplitude.size)} values, the plant "
+                f"has {n} joints"
+            )
+        value, amp = d._arrays(n)
+        a.pc.flags[0] = _DISTURBANCE_CODES[d.kind]
+        a.pc.flags[1] = 1 if self.baumgarte > 0 else 0
+        a.pc.scalars[:] = [2.0 * self.baumgarte, self.baumgarte**2, d.frequency, d.phase, d.time]
+        a.pc.value[:] = value
+        a.pc.amplitude[:] = amp
+        data = self.data
+        joints = [int(model.frames[f].parentJoint) for f in self.constraint.frame_ids]
+        self._joints = joints
+        if k == 1:
+            j = joints[0]
+            self._views = (
+                data.oMi[j].translation,
+                data.oMi[j].rotation,
+                data.v[j].vector,
+                data.a[j].vector,
+            )
+        else:
+            self._buffers = (
+                np.zeros(3 * k),
+                np.zeros((3 * k, 3), order="F"),
+                np.zeros(6 * k),
+                np.zeros(6 * k),
+            )
+        self._J = data.J
+        self._M = data.M
+        self._nle = data.nle
+        self._q_eval: np.ndarray | None = None
+        self._v_eval: np.ndarray | None = None
+        self._n = n
 
     @property
     def m(self) -> int:
         """Constraint rows."""
         return self.constraint.m
 
+    @property
+    def arrays(self) -> PlantArrays:
+        """The packed arrays (views; valid until the next evaluation)."""
+        return self._a
+
+    def _joint_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if len(self._joints) == 1:
+            return self._views
+        data = self.data
+        P, R, V, A = self._buffers
+        for c, j in enumerate(self._joints):
+            P[3 * c : 3 * c + 3] = data.oMi[j].translation
+            R[3 * c : 3 * c + 3] = data.oMi[j].rotation
+            V[6 * c : 6 * c + 6] = data.v[j].vector
+            A[6 * c : 6 * c + 6] = data.a[j].vector
+        return P, R, V, A
+
+    def _stage(
+        self, mode: int, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float
+    ) -> None:
+        """Evaluate at (q, v) (``computeAllTerms``) and run kernel ``mode`` (0: evaluate only,
+        1–4: RK4 stage)."""
+        pin.computeAllTerms(self.model, self.data, q, v)
+        P, R, V, A = self._joint_views()
+        pk = self._packed
+        status = self._kernels.plant_stage(
+            mode, t, v, tau, h, P, R, V, A, self._J, self._M, self._nle, pk.ci, pk.cf, pk.w
+        )
+        if status:
+            self._fail(status)
+
+    def _fail(self, status: int) -> None:
+        if status == KernelStatus.SINGULAR_POINT:
+            bad = int(self._a.cw.scratch[7])
+            raise singular_point_error(self.constraint.constraints[bad].surface.surface_kind)
+        raise StateError(
+            "the truth plant's KKT system is singular or not finite here (M or J M⁻¹ Jᵀ not "
+            "positive definite): the state diverged or the constraint rows are dependent"
+        )
+
     def evaluate(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> PlantEvaluation:
-        """Full-space constrained dynamics at (q, v) under τ + p(t).
+        """Full-space constrained dynamics at (q, v) under τ + p(t) (copies).
 
-        The constraint terms of the last state are kept: called again with the very same
-        ``q`` and ``v`` objects (the first RK stage after the end-of-tick evaluation), only
-        the KKT solve is redone.
+        Args:
+            t: Time [s] (for p(t)).
+            q: Configuration (nq,).
+            v: Velocity (nv,).
+            tau: Joint torques (nv,) [N m].
         """
-        model, data = self.robot.model, self.data
-        if q is self._last_q and v is self._last_v:
-            J, drift, phi, tangency = self._last_terms
-            pin.computeAllTerms(model, data, q, v)
-            total = self._total(t, tau)
-            qdd = pin.forwardDynamics(model, data, total, J, drift)
-            return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), phi, tangency)
-        pin.computeAllTerms(model, data, q, v)
-        phi, J, gamma = self.constraint.compute_dynamics_terms(data, v)
-        Jv = J @ v
-        drift = gamma + self._k1 * Jv + self._k2 * phi if self._k1 else gamma
-        tangency = absmax(Jv)
-        self._last_q, self._last_v = q, v
-        self._last_terms = (J, drift, phi, tangency)
-        qdd = pin.forwardDynamics(model, data, self._total(t, tau), J, drift)
-        return PlantEvaluation(qdd.copy(), data.lambda_c.copy(), phi, tangency)
+        q, v = check_state(self.robot, q, v)
+        tau = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+        if tau.shape != (self._n,) or not np.all(np.isfinite(tau)):
+            raise StateError(f"tau must be {self._n} finite numbers")
+        self._stage(0, float(t), q, v, tau, 0.0)
+        self._q_eval, self._v_eval = q, v
+        pw = self._a.pw
+        return PlantEvaluation(
+            pw.qdd.copy(), pw.lam.copy(), self._a.cw.phi.copy(), float(pw.tangency[0])
+        )
 
-    def _total(self, t: float, tau: np.ndarray) -> np.ndarray:
-        p = self.disturbance.torque(t)
-        return tau if p is None else tau + p
+    def advance(
+        self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float, substeps: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate one control period [t, t + dt) under the held τ with ``substeps``
+        classical RK4 steps, and evaluate the plant at the end (λ, Φ, |J v| in
+        :attr:`arrays` describe the end state under τ).
+
+        The first stage of a step reuses the terms of the last evaluation when (q, v) are the
+        very arrays that evaluation returned or was given (the loop passes back what this
+        method returned); otherwise it evaluates.
+
+        Returns:
+            (q, v) at t + dt (new arrays).
+        """
+        h = dt / substeps
+        pw = self._a.pw
+        pk = self._packed
+        k = self._kernels
+        for s in range(substeps):
+            ts = t + s * h
+            pw.q0[:] = q
+            pw.v0[:] = v
+            pw.qs[:] = q
+            pw.vs[:] = v
+            if q is self._q_eval and v is self._v_eval:
+                status = k.plant_reuse(ts, tau, h, self._M, self._nle, pk.ci, pk.cf, pk.w)
+                if status:
+                    self._fail(status)
+            else:
+                self._stage(1, ts, pw.qs, pw.vs, tau, h)
+            self._stage(2, ts + 0.5 * h, pw.qs, pw.vs, tau, h)
+            self._stage(3, ts + 0.5 * h, pw.qs, pw.vs, tau, h)
+            self._stage(4, ts + h, pw.qs, pw.vs, tau, h)
+            q, v = pw.qs.copy(), pw.vs.copy()
+            self._stage(0, ts + h, q, v, tau, h)
+            self._q_eval, self._v_eval = q, v
+        return q, v
 
     def project(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Put (q, v) back on the manifold and its tangent space (drift handling)."""
         q = self.projector.project(q)
+        self._q_eval = None
         return q, self.projector.project_velocity(q, v)
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-friendly summary."""
+        return {"robot": self.robot.name, "m": self.m, "baumgarte": self.baumgarte}

@@ -16,18 +16,20 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
+from numba import njit
 from scipy.integrate import solve_ivp
 
-from .._fast import absmax
 from ..errors import (
+    ConstrainedControlError,
     InfeasibleConstraint,
     InvalidSimulation,
     SingularPartition,
     StateError,
 )
+from ..layout import KERNEL
 from .plant import MeasurementNoise, TruthPlant
 
 DriftHandling = Literal["projection", "baumgarte", "both", "none"]
@@ -117,27 +119,111 @@ class SimulationResult:
         return float(t[-1]) if t.size else 0.0
 
 
-class _Log:
-    def __init__(self, n: int, nv: int, p: int, m: int) -> None:
+# ------------------------------------------------------------------------------- the log
+class LogRow(NamedTuple):
+    """Named views of one row of the log table (n joints, p position coordinates, m rows)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    x2: np.ndarray
+    x2d: np.ndarray
+    lam: np.ndarray
+    lam_d: np.ndarray
+    phi: np.ndarray
+    V: np.ndarray
+    rho: np.ndarray
+    width: np.ndarray
+    drift: np.ndarray
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def log_columns(table, n, p, m):
+    """The columns of the log table (rows × width) as named 2-D views; returns (LogRow, width)."""
+    o = 0
+    t = table[:, o : o + 1]
+    o += 1
+    q = table[:, o : o + n]
+    o += n
+    v = table[:, o : o + n]
+    o += n
+    tau = table[:, o : o + n]
+    o += n
+    x2 = table[:, o : o + p]
+    o += p
+    x2d = table[:, o : o + p]
+    o += p
+    lam = table[:, o : o + m]
+    o += m
+    lam_d = table[:, o : o + m]
+    o += m
+    phi = table[:, o : o + m]
+    o += m
+    V = table[:, o : o + 1]
+    o += 1
+    rho = table[:, o : o + 1]
+    o += 1
+    width = table[:, o : o + 1]
+    o += 1
+    drift = table[:, o : o + 1]
+    o += 1
+    row = LogRow(t, q, v, tau, x2, x2d, lam, lam_d, phi, V, rho, width, drift)
+    return row, o
+
+
+@njit(**KERNEL)
+def record_tick(table, k, t, q, v, tau, x2d, lam, lam_d, V, rho, width, p_idx, out):
+    """Write tick k's row (all but Φ and drift) and return in ``out`` max|x2 − x2d| and
+    max|τ| (inf when not finite)."""
+    n, p, m = q.shape[0], x2d.shape[0], lam.shape[0]
+    cols, _ = log_columns(table, n, p, m)
+    cols.t[k, 0] = t
+    tmax = 0.0
+    s = 0.0
+    for i in range(n):
+        cols.q[k, i] = q[i]
+        cols.v[k, i] = v[i]
+        cols.tau[k, i] = tau[i]
+        tmax = max(tmax, abs(tau[i]))
+        s += tau[i]
+    err = 0.0
+    for j in range(p):
+        x = q[p_idx[j]]
+        cols.x2[k, j] = x
+        cols.x2d[k, j] = x2d[j]
+        err = max(err, abs(x - x2d[j]))
+        s += x - x2d[j]
+    for i in range(m):
+        cols.lam[k, i] = lam[i]
+        cols.lam_d[k, i] = lam_d[i]
+    cols.V[k, 0] = V
+    cols.rho[k, 0] = rho
+    cols.width[k, 0] = width
+    finite = np.isfinite(s)
+    out[0] = err if finite else np.inf
+    out[1] = tmax if finite else np.inf
+
+
+class RunLog:
+    """The log table of a run (rows × columns) and its named columns."""
+
+    def __init__(self, steps: int, n: int, p: int, m: int) -> None:
+        _, width = log_columns(np.zeros((1, 1024)), n, p, m)
+        self.table = np.zeros((max(steps, 1), width))
+        self.columns, _ = log_columns(self.table, n, p, m)
         self.k = 0
-        self.arrays = {
-            "t": np.zeros(n),
-            "q": np.zeros((n, nv)),
-            "v": np.zeros((n, nv)),
-            "tau": np.zeros((n, nv)),
-            "x2": np.zeros((n, p)),
-            "x2d": np.zeros((n, p)),
-            "lam": np.zeros((n, m)),
-            "lam_d": np.zeros((n, m)),
-            "phi": np.zeros((n, m)),
-            "V": np.zeros(n),
-            "rho": np.zeros(n),
-            "width": np.zeros(n),
-            "drift": np.zeros(n),
-        }
 
     def trimmed(self) -> dict[str, np.ndarray]:
-        return {k: a[: self.k].copy() for k, a in self.arrays.items()}
+        """The rows written so far, by name (copies; 1-D for scalar columns)."""
+        out = {}
+        for name, col in zip(LogRow._fields, self.columns, strict=True):
+            a = col[: self.k].copy()
+            out[name] = a[:, 0] if a.shape[1] == 1 and name in _SCALAR_COLUMNS else a
+        return out
+
+
+_SCALAR_COLUMNS = frozenset({"t", "V", "rho", "width", "drift"})
 
 
 def simulate(
@@ -174,95 +260,85 @@ def simulate(
     if noise is not None:
         noise.reset()
     part = controller.dynamics.partition
-    p_idx = part.p_idx
+    p_idx = np.asarray(part.p_idx, dtype=np.int64)
     steps = settings.steps
     dt = 1.0 / settings.rate
-    h = dt / settings.substeps
     project = settings.drift in ("projection", "both")
-    log = _Log(steps, nv, p_idx.size, plant.m)
-    A = log.arrays
+    log = RunLog(steps, nv, p_idx.size, plant.m)
+    table = log.table
+    cols = log.columns
     tau = np.zeros(nv)
     lam = plant.evaluate(0.0, q, v, tau).lam
     warm_up = getattr(controller, "warm_up", None)
     if warm_up is not None:
-        warm_up(q, v, lam)  # one-time compilation (fast path) is not part of the run's time
+        warm_up(q, v, lam)  # one-time compilation is not part of the run's time
     wall0 = time.perf_counter()
     status, reason = "ok", ""
     projections = 0
-    ode_rhs = _make_rhs(plant)
+    fused = hasattr(controller, "compute_torque")
+    noisy = noise is not None and noise.active
+    checks = np.zeros(2)
+    pa = plant.arrays
+    cw, pw = pa.cw, pa.pw
+    max_err, max_tau = settings.max_position_error, settings.max_torque
+    substeps, rk4 = settings.substeps, settings.integrator == "rk4"
+    tol = settings.projection_tolerance
+    t = 0.0
     try:
         for k in range(steps):
             t = k * dt
-            qm, vm, lm = (
-                (q, v, lam) if noise is None or not noise.active else noise.apply(q, v, lam)
-            )
-            out = controller.step(t, qm, vm, lm)
-            tau = out.tau
-            row = log.k
-            A["t"][row] = t
-            A["q"][row] = q
-            A["v"][row] = v
-            A["tau"][row] = tau
-            x2 = q.take(p_idx)
-            A["x2"][row] = x2
-            A["x2d"][row] = out.x2d
-            A["lam"][row] = lam
-            A["lam_d"][row] = out.lam_d
-            A["V"][row] = out.V
-            A["rho"][row] = out.rho
-            A["width"][row] = out.width
-            log.k += 1
+            qm, vm, lm = noise.apply(q, v, lam) if noisy else (q, v, lam)  # type: ignore[union-attr]
+            if fused:
+                controller.compute_torque(t, qm, vm, lm)
+                ctl = controller.arrays.ctl
+                tau, x2d, lam_d = ctl.tau, ctl.x2d, ctl.lam_d
+                V, rho, width = ctl.V[0], ctl.rho[0], ctl.width[0]
+                if controller.arrays.cc.flags[1] == 0:
+                    rho, width = 0.0, math.nan
+            else:
+                out = controller.step(t, qm, vm, lm)
+                tau, x2d, lam_d = out.tau, out.x2d, out.lam_d
+                V, rho, width = out.V, out.rho, out.width
+            record_tick(table, k, t, q, v, tau, x2d, lam, lam_d, V, rho, width, p_idx, checks)
+            log.k = k + 1
             if on_tick is not None:
-                on_tick(t, q, lam, out.lam_d)
-            err = absmax(x2 - out.x2d)
-            tmax = absmax(tau)
+                on_tick(t, q, lam, lam_d)
+            err, tmax = checks[0], checks[1]
             if not (math.isfinite(err) and math.isfinite(tmax)):
                 status, reason = "diverged", f"t = {t:.3f} s: non-finite state or torque"
                 break
-            if err > settings.max_position_error or tmax > settings.max_torque:
+            if err > max_err or tmax > max_tau:
                 status = "diverged"
                 reason = (
-                    f"t = {t:.3f} s: |x2 - x2d| = {err:.3g} (limit {settings.max_position_error:g})"
-                    f", |tau| = {tmax:.3g} N m (limit {settings.max_torque:g}); "
+                    f"t = {t:.3f} s: |x2 - x2d| = {err:.3g} (limit {max_err:g})"
+                    f", |tau| = {tmax:.3g} N m (limit {max_tau:g}); "
                     "lower the gains or the uncertainty, or raise the control rate"
                 )
                 break
-            if settings.integrator == "rk4":
-                for j in range(settings.substeps):
-                    q, v = _rk4(plant, t + j * h, q, v, tau, h)
+            if rk4:
+                q, v = plant.advance(t, q, v, tau, dt, substeps)
             else:
-                sol = solve_ivp(
-                    ode_rhs,
-                    (t, t + dt),
-                    np.concatenate([q, v]),
-                    args=(tau,),
-                    rtol=1e-9,
-                    atol=1e-11,
-                    method="RK45",
-                )
-                if not sol.success:
-                    status, reason = "diverged", f"t = {t:.3f} s: integrator failed ({sol.message})"
-                    break
-                q, v = sol.y[:nv, -1].copy(), sol.y[nv:, -1].copy()
-            ev = plant.evaluate(t + dt, q, v, tau)
-            drift = absmax(ev.phi)
-            A["phi"][row] = ev.phi
-            A["drift"][row] = drift
-            if project and (drift > settings.projection_tolerance or ev.tangency > 1e-9):
+                q, v = _scipy_period(plant, t, q, v, tau, dt)
+            drift = float(pw.phi_max[0])
+            cols.phi[k] = cw.phi
+            cols.drift[k, 0] = drift
+            if project and (drift > tol or pw.tangency[0] > 1e-9):
                 q, v = plant.project(q, v)
-                ev = plant.evaluate(t + dt, q, v, tau)
+                plant.evaluate(t + dt, q, v, tau)
                 projections += 1
-            lam = ev.lam
+            lam = pw.lam.copy()
             if progress is not None and k % 100 == 0:
                 progress(k, steps)
     except InfeasibleConstraint as exc:
-        status, reason = "left_manifold", f"t = {A['t'][max(log.k - 1, 0)]:.3f} s: {exc}"
+        status, reason = "left_manifold", f"t = {t:.3f} s: {exc}"
     except SingularPartition as exc:
-        status, reason = "singular_partition", f"t = {A['t'][max(log.k - 1, 0)]:.3f} s: {exc}"
+        status, reason = "singular_partition", f"t = {t:.3f} s: {exc}"
     except StateError as exc:
-        status, reason = "diverged", f"t = {A['t'][max(log.k - 1, 0)]:.3f} s: {exc}"
+        status, reason = "diverged", f"t = {t:.3f} s: {exc}"
     except KeyboardInterrupt:
-        status, reason = "interrupted", f"interrupted at t = {A['t'][max(log.k - 1, 0)]:.3f} s"
+        status, reason = "interrupted", f"interrupted at t = {t:.3f} s"
+    except ConstrainedControlError as exc:
+        status, reason = "diverged", f"t = {t:.3f} s: {exc}"
     if progress is not None:
         progress(log.k, steps)
     return SimulationResult(
@@ -278,30 +354,18 @@ def simulate(
     )
 
 
-def _rk4(
-    plant: TruthPlant, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float
+def _scipy_period(
+    plant: TruthPlant, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One classical Runge–Kutta step of (q̇, v̇) = (v, q̈(q, v, τ + p(t)))."""
-    a1 = plant.evaluate(t, q, v, tau).qdd
-    h2 = 0.5 * h
-    q2, v2 = q + h2 * v, v + h2 * a1
-    a2 = plant.evaluate(t + h2, q2, v2, tau).qdd
-    q3, v3 = q + h2 * v2, v + h2 * a2
-    a3 = plant.evaluate(t + h2, q3, v3, tau).qdd
-    q4, v4 = q + h * v3, v + h * a3
-    a4 = plant.evaluate(t + h, q4, v4, tau).qdd
-    h6 = h / 6.0
-    return (
-        q + h6 * (v + 2.0 * (v2 + v3) + v4),
-        v + h6 * (a1 + 2.0 * (a2 + a3) + a4),
-    )
+    """One control period with scipy's RK45 (rtol 1e-9), then the end-of-period evaluation."""
+    nv = q.size
 
+    def rhs(s: float, y: np.ndarray) -> np.ndarray:
+        return np.concatenate([y[nv:], plant.evaluate(s, y[:nv], y[nv:], tau).qdd])
 
-def _make_rhs(plant: TruthPlant) -> Callable[[float, np.ndarray, np.ndarray], np.ndarray]:
-    nv = plant.robot.nv
-
-    def rhs(t: float, y: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        q, v = y[:nv], y[nv:]
-        return np.concatenate([v, plant.evaluate(t, q, v, tau).qdd])
-
-    return rhs
+    sol = solve_ivp(rhs, (t, t + dt), np.concatenate([q, v]), rtol=1e-9, atol=1e-11)
+    if not sol.success:
+        raise StateError(f"integrator failed ({sol.message})")
+    q, v = sol.y[:nv, -1].copy(), sol.y[nv:, -1].copy()
+    plant.evaluate(t + dt, q, v, tau)
+    return q, v

@@ -14,7 +14,6 @@ force Jᵀλ seen at the frame. Paths live under ``/task``, the robot under ``/r
 from __future__ import annotations
 
 import io
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,12 +23,14 @@ import meshcat.transformations as tf
 import numpy as np
 import pinocchio as pin
 
-from ..constraint import Circle, Cylinder, FrameConstraint, Line, Plane, Point, Sphere
+from ..constraint import FrameConstraint
 from ..reduced import ReducedDynamics
 from ..robot import Robot
+from ..surfaces import homogeneous as _homogeneous
+from ..surfaces import polyline
+from ..surfaces import rotation_y_to as _rotation_y_to
 from ..trajectory import TaskReference
 
-SURFACE_COLOR = 0x3C8DDB
 DESIRED_COLOR = 0x2CA02C
 ACTUAL_COLOR = 0xD62728
 FORCE_COLOR = 0xFF7F0E
@@ -54,114 +55,34 @@ class Drawn:
     samples: np.ndarray
 
 
-def _rotation_y_to(direction: np.ndarray) -> np.ndarray:
-    """A rotation taking the local y axis (meshcat cylinders) to unit ``direction``."""
-    y = np.array([0.0, 1.0, 0.0])
-    d = direction / np.linalg.norm(direction)
-    c = float(y @ d)
-    if c > 1 - 1e-12:
-        return np.eye(3)
-    if c < -1 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    axis = np.cross(y, d)
-    axis /= np.linalg.norm(axis)
-    return tf.rotation_matrix(math.acos(c), axis)[:3, :3]
-
-
-def _rotation_z_to(direction: np.ndarray) -> np.ndarray:
-    """A rotation taking the local z axis to unit ``direction``."""
-    R = _rotation_y_to(direction)
-    # y -> d, so compose with the rotation taking z to y (about x by -90°)
-    Rzy = tf.rotation_matrix(-math.pi / 2, [1, 0, 0])[:3, :3]
-    return R @ Rzy
-
-
-def _homogeneous(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = p
-    return T
-
-
-def _perpendicular(a: np.ndarray) -> np.ndarray:
-    helper = np.eye(3)[int(np.argmin(np.abs(a)))]
-    e = np.cross(a, helper)
-    return e / np.linalg.norm(e)
-
-
-def _surface_material(opacity: float = 0.35) -> g.MeshPhongMaterial:
-    return g.MeshPhongMaterial(color=SURFACE_COLOR, opacity=opacity, transparent=True)
-
-
 def _line(points: np.ndarray, color: int, width: float = 3.0, loop: bool = False) -> Any:
-    geom = g.PointsGeometry(np.asarray(points, dtype=np.float32).T)
-    mat = g.LineBasicMaterial(color=color, linewidth=width)
-    return (g.LineLoop if loop else g.Line)(geom, mat)
+    return polyline(points, color, width, loop)
 
 
 def draw_constraint(
     index: int, c: FrameConstraint, anchor: np.ndarray, extent: float = 0.6
 ) -> list[Drawn]:
-    """Geometry for one constraint, placed where Φ = 0, near the frame's start ``anchor``.
+    """Geometry for one constraint — its surface kind's registered drawing — placed where
+    Φ = 0, near the constrained point's start ``anchor``.
 
     Args:
         index: Constraint number (for the path).
         c: The constraint.
-        anchor: The frame's origin at the start configuration (3,) [m] (centres patches).
+        anchor: The constrained point at the start configuration (3,) [m] (centres patches).
         extent: Size of unbounded shapes (plane patch side, line and cylinder length) [m].
     """
-    s = c.surface
-    path = f"task/constraints/{index}_{s.kind}"
-    rng = np.random.default_rng(index)
-    if isinstance(s, Plane):
-        n = s.normal
-        centre = anchor - float(n @ (anchor - s.point)) * n  # the anchor's foot on the plane
-        R = _rotation_z_to(n)
-        T = _homogeneous(R, centre)
-        uv = rng.uniform(-extent / 2, extent / 2, size=(40, 2))
-        local = np.column_stack([uv, np.zeros(len(uv))])
-        samples = centre + local @ R.T
-        return [Drawn(path, g.Box([extent, extent, 0.002]), _surface_material(), T, samples)]
-    if isinstance(s, Sphere):
-        T = _homogeneous(np.eye(3), s.center)
-        u = rng.normal(size=(60, 3))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        return [Drawn(path, g.Sphere(s.radius), _surface_material(), T, s.center + s.radius * u)]
-    if isinstance(s, Cylinder):
-        a = s.axis
-        centre = s.center + float(a @ (anchor - s.center)) * a
-        R = _rotation_y_to(a)
-        T = _homogeneous(R, centre)
-        theta = rng.uniform(0, 2 * math.pi, 60)
-        y = rng.uniform(-extent / 2, extent / 2, 60)
-        local = np.column_stack([s.radius * np.cos(theta), y, s.radius * np.sin(theta)])
-        geom = g.Cylinder(extent, s.radius)
-        return [Drawn(path, geom, _surface_material(0.25), T, centre + local @ R.T)]
-    if isinstance(s, Circle):
-        n = s.normal
-        e1 = _perpendicular(n)
-        e2 = np.cross(n, e1)
-        theta = np.linspace(0, 2 * math.pi, 129)[:-1]
-        pts = s.center + s.radius * (np.outer(np.cos(theta), e1) + np.outer(np.sin(theta), e2))
-        return [Drawn(path, _line(pts, SURFACE_COLOR, 4.0, loop=True), None, np.eye(4), pts)]
-    if isinstance(s, Line):
-        d = s.direction
-        foot = s.point + float(d @ (anchor - s.point)) * d
-        ts = np.linspace(-extent / 2, extent / 2, 41)
-        pts = foot + np.outer(ts, d)
-        return [Drawn(path, _line(pts, SURFACE_COLOR, 4.0), None, np.eye(4), pts)]
-    if isinstance(s, Point):
-        T = _homogeneous(np.eye(3), s.point)
-        return [
-            Drawn(
-                path,
-                g.Sphere(0.015),
-                g.MeshPhongMaterial(color=SURFACE_COLOR),
-                T,
-                s.point[None, :],
-            )
-        ]
-    raise TypeError(f"no drawing for {s!r}")
+    pieces = c.surface.draw(anchor, extent)
+    base = f"task/constraints/{index}_{c.surface.kind}"
+    return [
+        Drawn(
+            base if len(pieces) == 1 else f"{base}/{j}",
+            d.geometry,
+            d.material,
+            d.transform,
+            np.asarray(d.samples, dtype=float),
+        )
+        for j, d in enumerate(pieces)
+    ]
 
 
 def contact_force(normals: np.ndarray, lam: np.ndarray, rows: slice) -> np.ndarray:
@@ -238,11 +159,8 @@ class TaskScene:
 
     # ------------------------------------------------------------------ geometry
     def frame_positions(self, q: np.ndarray) -> np.ndarray:
-        """Origins of the constrained frames at q (k, 3) [m]."""
-        pin.forwardKinematics(self.model, self.data, q)
-        return np.array(
-            [pin.updateFramePlacement(self.model, self.data, f).translation for f in self.frame_ids]
-        )
+        """The constrained points at q (k, 3) [m] (frame origins, or tool points)."""
+        return self.dynamics.constraint.compute_points(q)
 
     def constraint_drawings(self) -> list[Drawn]:
         """The constraint geometry (see :func:`draw_constraint`)."""

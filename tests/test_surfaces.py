@@ -1,0 +1,212 @@
+"""Surface kinds: every registered kind's rows, held to geometry and to finite differences.
+
+Runs over every registered kind — the six built-in ones and the ellipsoid that
+``examples/custom_surface.py`` registers from outside the package (see conftest).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from constrained_control import InvalidConstraint, make_surface, registered_kinds
+from constrained_control.surfaces import line_normals, surface_kind
+
+from conftest import BUILTIN_KINDS, ROOT, SURFACE_KINDS
+from conftest import make_surface as surface_through
+
+
+def independent_rows(surface, p: np.ndarray) -> list[float]:
+    """Each row's value by plain geometry (no code shared with the surfaces)."""
+    k = surface.kind
+    if k == "plane":
+        return [surface.normal @ (p - surface.point)]
+    if k == "sphere":
+        return [np.linalg.norm(p - surface.center) - surface.radius]
+    if k == "cylinder":
+        return [np.linalg.norm(np.cross(surface.axis, p - surface.center)) - surface.radius]
+    if k == "circle":
+        d = p - surface.center
+        return [surface.normal @ d, np.linalg.norm(np.cross(surface.normal, d)) - surface.radius]
+    if k == "line":
+        return list(line_normals(surface) @ (p - surface.point))
+    if k == "point":
+        return list(p - surface.point)
+    if k == "ellipsoid":
+        c, a = surface.center, surface.semi_axes
+        f = np.sum(((p - c) / a) ** 2) - 1.0
+        return [f / np.linalg.norm(2.0 * (p - c) / a**2)]
+    raise AssertionError(f"no independent geometry for {k!r}: add it here")
+
+
+def random_points(rng: np.random.Generator, surface, count: int) -> np.ndarray:
+    """Points around the surface (its drawing's samples, moved off it)."""
+    anchor = np.array([0.4, 0.1, 0.3])
+    samples = np.vstack([d.samples for d in surface.draw(anchor)])
+    picks = samples[rng.integers(0, len(samples), count)]
+    return picks + 0.2 * rng.normal(size=(count, 3))
+
+
+@pytest.mark.parametrize("kind", SURFACE_KINDS)
+def test_rows_match_geometry_and_finite_differences(kind):
+    rng = np.random.default_rng(3)
+    surface = surface_through(kind, np.array([0.4, 0.1, 0.3]), rng)
+    for p in random_points(rng, surface, 40):
+        pdot = rng.normal(size=3)
+        h, N, H = surface.evaluate(p, pdot)
+        assert h.shape == (surface.rows,) and N.shape == H.shape == (surface.rows, 3)
+        np.testing.assert_allclose(h, independent_rows(surface, p), atol=1e-12)
+        if kind == "line":  # the two rows span the distance to the line, normal to it
+            d = p - surface.point
+            dist = np.linalg.norm(d - (d @ surface.direction) * surface.direction)
+            assert np.linalg.norm(h) == pytest.approx(dist, abs=1e-12)
+            np.testing.assert_allclose(N @ surface.direction, 0.0, atol=1e-14)
+        # ∇h against central differences of h, ∇²h ṗ against central differences of ∇h
+        eps = 1e-6
+        for e in np.eye(3):
+            fd = (surface.evaluate(p + eps * e).h - surface.evaluate(p - eps * e).h) / (2 * eps)
+            np.testing.assert_allclose(N @ e, fd, atol=1e-8)
+        dN = (surface.evaluate(p + eps * pdot).N - surface.evaluate(p - eps * pdot).N) / (2 * eps)
+        np.testing.assert_allclose(H, dN, atol=1e-7)
+        if surface.linear:
+            assert np.all(H == 0.0)
+
+
+@pytest.mark.parametrize("kind", SURFACE_KINDS)
+def test_drawing_lies_on_the_surface_with_unit_normals(kind):
+    rng = np.random.default_rng(4)
+    surface = surface_through(kind, np.array([0.2, -0.1, 0.5]), rng)
+    drawings = surface.draw(np.array([0.2, -0.1, 0.5]))
+    assert drawings, "a kind must draw something"
+    for d in drawings:
+        assert d.transform.shape == (4, 4) and d.samples.ndim == 2 and d.samples.shape[1] == 3
+        for p in d.samples:
+            h, N, _ = surface.evaluate(p)
+            assert np.max(np.abs(h)) <= 1e-9
+            # on the surface every row is a signed distance: unit gradient
+            np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-9)
+
+
+def test_signs_point_outward():
+    """Positive outside, negative inside: the multiplier of a pushing surface is positive."""
+    s = make_surface("sphere", center=[0, 0, 0], radius=0.5)
+    assert s.evaluate([1.0, 0, 0]).h[0] == pytest.approx(0.5)
+    assert s.evaluate([0.1, 0, 0]).h[0] == pytest.approx(-0.4)
+    pl = make_surface("plane", point=[0, 0, 0.4], normal=[0, 0, 2.0])
+    assert pl.evaluate([5.0, -3.0, 1.4]).h[0] == pytest.approx(1.0)
+    cy = make_surface("cylinder", center=[0, 0, 0], axis=[0, 0, 1], radius=0.3)
+    assert cy.evaluate([0.0, 1.0, 7.0]).h[0] == pytest.approx(0.7)
+    e = make_surface("ellipsoid", center=[0.35, 0.1, 0.3], semi_axes=[0.3, 0.25, 0.2])
+    assert e.evaluate([0.35 + 0.6, 0.1, 0.3]).h[0] > 0.0
+    assert e.evaluate([0.36, 0.1, 0.3]).h[0] < 0.0
+    assert e.evaluate([0.65, 0.1, 0.3]).h[0] == pytest.approx(0.0, abs=1e-15)
+    np.testing.assert_allclose(e.evaluate([0.65, 0.1, 0.3]).N[0], [1.0, 0.0, 0.0], atol=1e-15)
+
+
+def test_singular_points_are_refused_by_name():
+    with pytest.raises(InvalidConstraint, match="sphere's centre"):
+        make_surface("sphere", center=[0, 0, 0], radius=0.5).evaluate(np.zeros(3))
+    with pytest.raises(InvalidConstraint, match="cylinder's axis"):
+        make_surface("cylinder", center=[0, 0, 0], axis=[0, 0, 1], radius=0.5).evaluate([0, 0, 3.0])
+    with pytest.raises(InvalidConstraint, match="ellipsoid's centre"):
+        make_surface("ellipsoid", center=[1, 2, 3], semi_axes=[1, 1, 1]).evaluate([1, 2, 3])
+
+
+def test_bad_keys_name_the_key():
+    with pytest.raises(InvalidConstraint, match="sphere: key 'center'"):
+        make_surface("sphere", center=[0, 0], radius=1.0)
+    with pytest.raises(InvalidConstraint, match="sphere: key 'radius'"):
+        make_surface("sphere", center=[0, 0, 0], radius=-1.0)
+    with pytest.raises(InvalidConstraint, match="zero vector"):
+        make_surface("plane", point=[0, 0, 0], normal=[0, 0, 0])
+    with pytest.raises(InvalidConstraint, match="semi-axes must be positive"):
+        make_surface("ellipsoid", center=[0, 0, 0], semi_axes=[1, 0, 1])
+    with pytest.raises(InvalidConstraint, match=r"unknown surface 'sphre' \(did you mean 'sphere'"):
+        make_surface("sphre", center=[0, 0, 0], radius=1.0)
+
+
+def test_registry_order_and_duplicates():
+    names = [k.name for k in registered_kinds()]
+    assert names[: len(BUILTIN_KINDS)] == BUILTIN_KINDS
+    assert [k.index for k in registered_kinds()] == list(range(len(names)))
+    assert surface_kind("ellipsoid").source_digest, "the example's source is hashed"
+    from constrained_control import register_surface
+
+    sphere = surface_kind("sphere")
+    with pytest.raises(InvalidConstraint, match="already registered"):
+        register_surface(
+            "sphere",
+            rows=1,
+            evaluate=sphere.evaluate,
+            keys=sphere.keys,
+            params=sphere.params,
+            draw=sphere.draw,
+        )
+    assert [k.name for k in registered_kinds()] == names  # nothing changed
+
+
+_REGISTRATION_SCRIPT = """
+import numpy as np
+from numba import njit
+from constrained_control import register_surface, registered_kinds, SurfaceKeys
+from constrained_control.errors import InvalidConstraint
+from constrained_control.surfaces import surface_kind
+
+class Keys(SurfaceKeys):
+    height: float
+
+@njit
+def allocating(prm, p, pdot, h, N, H):
+    d = p - prm[0:3]          # an array temporary: the loop allocates nothing
+    h[0] = d[2]
+    return True
+
+try:
+    register_surface("slab", rows=1, evaluate=allocating, keys=Keys,
+                     params=lambda k: np.array([0.0, 0.0, k.height]), draw=lambda s, a, e: [])
+except InvalidConstraint as exc:
+    print("refused:", exc)
+assert "slab" not in [k.name for k in registered_kinds()]
+
+@njit
+def slab(prm, p, pdot, h, N, H):
+    h[0] = p[2] - prm[2]
+    N[0, 0] = 0.0
+    N[0, 1] = 0.0
+    N[0, 2] = 1.0
+    H[0, 0] = 0.0
+    H[0, 1] = 0.0
+    H[0, 2] = 0.0
+    return True
+
+k = register_surface("slab", rows=1, evaluate=slab, keys=Keys,
+                     params=lambda k: np.array([0.0, 0.0, k.height]), draw=lambda s, a, e: [],
+                     linear=True)
+k2 = register_surface("slab", rows=1, evaluate=slab, keys=Keys,
+                      params=lambda k: np.array([0.0, 0.0, 2 * k.height]),
+                      draw=lambda s, a, e: [], linear=True, replace=True)
+print("index", k.index, k2.index, surface_kind("slab") is k2, len(registered_kinds()))
+"""
+
+
+def test_registration_refuses_allocating_functions_and_replaces_in_place():
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(_REGISTRATION_SCRIPT)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("refused: surface kind 'slab': evaluate(prm, p, pdot, h, N, H)")
+    assert "allocates no arrays" in lines[0] and len(lines[0]) < 400
+    n_builtin = len(BUILTIN_KINDS)
+    assert lines[1] == f"index {n_builtin} {n_builtin} True {n_builtin + 1}"
