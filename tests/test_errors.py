@@ -95,7 +95,13 @@ WRIST = """  <joint name="wrist" type="revolute">
     <axis xyz="0 -1 0"/>
     <limit lower="-6.3" upper="6.3" effort="200" velocity="20"/>
   </joint>
-  <link name="link3"/>
+  <link name="link3">
+    <inertial>
+      <origin xyz="0.5 0 0"/>
+      <mass value="0.5"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
+    </inertial>
+  </link>
 """
 
 
@@ -491,3 +497,51 @@ def test_api_forward_wrong_q_length(paper_dynamics) -> None:
         dyn.forward(np.zeros(3), np.zeros(2), np.zeros(2))
     assert type(info.value) is StateError
     check_message(info.value, "q has 3 entries", "nq = 2")
+
+
+# --------------------------------------------------------------------------- bounded echoes
+
+
+def test_echo_is_one_bounded_line() -> None:
+    from constrained_control.errors import ECHO_LIMIT, echo
+
+    huge = "a\n" * 5_000_000
+    shown = echo(huge)
+    assert "\n" not in shown and len(shown) <= ECHO_LIMIT + 60
+    assert shown.endswith("(10000000 characters)")
+    assert echo("tipp") == "'tipp'"  # short values are their repr
+    nested: list = []
+    for _ in range(3000):  # deeper than the recursion limit of repr()
+        nested = [nested]
+    assert len(echo(nested)) <= ECHO_LIMIT + 3
+    assert len(echo(list(range(1_000_000)))) <= ECHO_LIMIT + 3
+
+    class Hostile:
+        def __repr__(self) -> str:
+            raise RuntimeError("no")
+
+    assert echo(Hostile()).startswith("<Hostile")  # reprlib survives a failing __repr__
+
+
+def test_echo_path_keeps_both_ends_and_echo_names_caps_the_list() -> None:
+    from constrained_control.errors import LIST_LIMIT, echo_names, echo_path
+
+    path = "/tmp/" + "d" * 5000 + "/robot.urdf"
+    shown = echo_path(path)
+    assert shown.startswith("/tmp/ddd") and "/robot.urdf (5016 characters)" in shown
+    assert len(shown) < 260
+    assert echo_path("a\nb") == "a\\nb"  # one line
+    names = [f"link_{i}" for i in range(10_000)]
+    listed = echo_names(names)
+    assert len(listed) <= LIST_LIMIT + 30 and listed.endswith("more)")
+    shown_count = listed.count("link_")
+    assert listed.endswith(f"(+{10_000 - shown_count} more)")
+
+
+def test_unknown_name_of_10_mb_is_bounded(two_link) -> None:
+    name = "t" * 10_000_000
+    with pytest.raises(FrameNotFound) as info:
+        two_link.frame_id(name)
+    msg = check_message(info.value, "valid frames", "tip", "(10000000 characters)")
+    assert len(msg) < 600
+    assert info.value.name == name  # the data is kept whole, only the message is bounded

@@ -1,7 +1,8 @@
 """The ``constrained-control`` command line.
 
 Every :class:`~constrained_control.errors.ConstrainedControlError` becomes one line on
-stderr (``error: ...``) and exit code 2, without a traceback.
+stderr (``error: ...``, at most :data:`MESSAGE_LIMIT` characters) and exit code 2, without a
+traceback.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ from .errors import (
     ConstrainedControlError,
     RunFailed,
 )
+
+#: Most characters of the ``error:`` line (messages bound what they echo; this bounds the rest).
+MESSAGE_LIMIT = 2000
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
@@ -46,6 +50,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     )
     out_dir = Path(args.out) if args.out else default_out_dir(args.spec)
     robot = exp.scenario.robot
+    # the replay draws both geometries: build them (and check their files) before the run
+    robot.visual_model, robot.collision_model  # noqa: B018
     part = exp.scenario.dynamics.partition
     assert part is not None
     print(
@@ -238,19 +244,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: str | None = None,
+) -> None:
+    """Print a warning as one ``warning: ...`` line (no source location, no code line)."""
+    text = " ".join(str(message)[: 4 * MESSAGE_LIMIT].split())
+    print(f"warning: {text[:MESSAGE_LIMIT]}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; return the exit code (0 ok, 2 bad input)."""
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    shown = warnings.showwarning
+    warnings.showwarning = _show_warning
     try:
         return int(args.func(args))
     except ConstrainedControlError as exc:
-        message = " ".join(str(exc).split())  # one line, whatever the message holds
+        message = " ".join(str(exc)[: 4 * MESSAGE_LIMIT].split())  # one line, bounded
+        if len(message) > MESSAGE_LIMIT:
+            message = message[:MESSAGE_LIMIT] + "…"
         print(f"error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":  # pragma: no cover

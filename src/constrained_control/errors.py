@@ -4,11 +4,117 @@ Every error the toolkit raises on bad input derives from :class:`ConstrainedCont
 Each subclass carries the data that explains it (the valid names, the condition number,
 the residual ...) as attributes, and its message is one line that names the problem and
 says how to fix it. The CLI prints that line and exits with code 2.
+
+Input is untrusted, so a message never echoes more than about :data:`ECHO_LIMIT` characters
+of it: every value, name or path taken from a spec, a URDF or an argument goes through
+:func:`echo` (a bounded ``repr``), :func:`echo_path` or :func:`echo_names`, and text from a
+library's exception through :func:`clip`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import errno
+import reprlib
+from collections.abc import Iterable, Sequence
+from os import PathLike, fspath
+
+#: Characters of one input value (a name, a spec value, a path) an error message echoes.
+ECHO_LIMIT = 200
+
+#: Characters of a list of names (valid frames, joints ...) an error message echoes.
+LIST_LIMIT = 1000
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxset = _REPR.maxdict = 8
+_REPR.maxstring = _REPR.maxother = ECHO_LIMIT
+
+
+def echo(value: object, limit: int = ECHO_LIMIT) -> str:
+    """``repr(value)`` for an error message: one line, at most about ``limit`` characters.
+
+    A longer string is cut and its length given (``'aaaa…' (10485760 characters)``); other
+    values are abbreviated by :mod:`reprlib` (nested and long containers elided).
+    """
+    if isinstance(value, str):
+        shown = repr(value[: limit + 1])
+        if len(shown) <= limit + 2 and len(value) <= limit:
+            return shown
+        keep = min(len(value), limit)
+        while len(shown := repr(value[:keep])) > limit + 2:  # escapes widen the repr
+            keep = keep * 3 // 4
+        return f"{shown}… ({len(value)} characters)"
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # a hostile __repr__: say what it is, not what it claims
+        text = f"<{type(value).__name__}>"
+    return clip(text, limit)
+
+
+def echo_path(path: object, limit: int = ECHO_LIMIT) -> str:
+    """A path for an error message: one line, at most about ``limit`` characters.
+
+    A longer path keeps its start and its end (the file name), with its length:
+    ``/tmp/aaa…aaa/robot.urdf (4000 characters)``. Unprintable characters are escaped.
+    """
+    if path is None:
+        return "<none>"
+    if not isinstance(path, str | PathLike):
+        return echo(path, limit)
+    text = str(fspath(path))
+    if len(text) <= limit:
+        return _printable(text)
+    half = max(limit // 2, 1)
+    return f"{_printable(text[:half])}…{_printable(text[-half:])} ({len(text)} characters)"
+
+
+def _printable(text: str) -> str:
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
+def echo_names(names: Iterable[object], limit: int = LIST_LIMIT) -> str:
+    """A comma-separated list of names for an error message, at most about ``limit``
+    characters (each name bounded by :func:`echo`'s limit), then ``… (+N more)``."""
+    items = [str(n) if isinstance(n, str) else echo(n) for n in names]
+    out: list[str] = []
+    used = 0
+    for i, item in enumerate(items):
+        if len(item) > ECHO_LIMIT:
+            item = item[:ECHO_LIMIT] + "…"
+        if out and used + len(item) > limit:
+            return ", ".join(out) + f", … (+{len(items) - i} more)"
+        out.append(item)
+        used += len(item) + 2
+    return ", ".join(out)
+
+
+def clip(text: str, limit: int = 2 * ECHO_LIMIT) -> str:
+    """Free text (a library's exception message) on one line, at most ``limit`` characters."""
+    one = " ".join(str(text)[: 4 * limit].split())
+    return one if len(one) <= limit else one[:limit] + "…"
+
+
+def os_problem(exc: OSError, path: str) -> str:
+    """What an OSError on ``path`` means, in a few words (no echo of the path itself)."""
+    if exc.errno == errno.ENAMETOOLONG:
+        longest = max((len(part) for part in str(path).split("/")), default=0)
+        return (
+            f"the path is too long for the operating system ({len(path)} characters, the "
+            f"longest name in it {longest}; usually at most 4096 and 255); shorten it"
+        )
+    reason = exc.strerror or type(exc).__name__
+    return f"cannot read it ({reason}); check the path and its permissions"
+
+
+def suggest(name: object, valid: Sequence[str], n: int = 1) -> list[str]:
+    """Close matches of ``name`` among ``valid`` (none for a non-str or an overlong name)."""
+    import difflib
+
+    if not isinstance(name, str) or len(name) > ECHO_LIMIT:
+        return []
+    return difflib.get_close_matches(name, [v for v in valid if isinstance(v, str)], n=n)
 
 
 class ConstrainedControlError(Exception):
@@ -27,7 +133,8 @@ class SpecError(ConstrainedControlError):
         self.path = path
         self.location = location
         self.problem = problem
-        where = f"{path}: {location}: " if location else f"{path}: "
+        shown = echo_path(path)
+        where = f"{shown}: {location}: " if location else f"{shown}: "
         super().__init__(where + problem)
 
 
@@ -41,7 +148,75 @@ class RobotLoadError(ConstrainedControlError):
     def __init__(self, path: str, problem: str) -> None:
         self.path = path
         self.problem = problem
-        super().__init__(f"URDF {path}: {problem}")
+        super().__init__(f"URDF {echo_path(path)}: {problem}")
+
+
+class ModelTooLarge(RobotLoadError):
+    """A URDF exceeds a size bound checked before it reaches Pinocchio.
+
+    Attributes:
+        path: The URDF file (or ``"<urdf text>"``).
+        quantity: What is too large: ``"bytes"``, ``"links"``, ``"joints"``, ``"depth"``
+            (the longest chain of joints), ``"nesting"`` (XML elements inside elements) or
+            ``"name"`` (characters of one robot, link or joint name).
+        value: Its value in this URDF.
+        limit: The bound.
+    """
+
+    def __init__(self, path: str, quantity: str, value: int, limit: int, problem: str) -> None:
+        self.quantity = quantity
+        self.value = value
+        self.limit = limit
+        super().__init__(path, problem)
+
+
+class UnsafeMeshPath(RobotLoadError):
+    """A mesh or texture resolves outside the folders a robot may read files from.
+
+    The allowed roots are the URDF's folder, the ``package_dirs`` and the
+    example-robot-data tree (README "Errors"); the viewer would embed the file's bytes in
+    ``replay.html`` or send them to its clients.
+
+    Attributes:
+        path: The URDF.
+        reference: The reference as written (the URDF's ``filename`` or a mesh file's
+            texture reference).
+        resolved: The file it resolves to (symbolic links followed), or None.
+        referrer: The file holding the reference (the URDF or a mesh file).
+        roots: The allowed roots.
+    """
+
+    def __init__(
+        self,
+        path: str,
+        reference: str,
+        resolved: str | None,
+        referrer: str,
+        roots: Sequence[str],
+        problem: str,
+    ) -> None:
+        self.reference = reference
+        self.resolved = resolved
+        self.referrer = referrer
+        self.roots = list(roots)
+        super().__init__(path, problem)
+
+
+class InvalidArgument(ConstrainedControlError):
+    """A Python API function got an argument of the wrong type, shape or value.
+
+    Attributes:
+        argument: The parameter's name (``"gravity"``, ``"urdf"`` ...).
+        expected: What it must be.
+        got: The value given (the object itself).
+    """
+
+    def __init__(self, argument: str, expected: str, got: object) -> None:
+        self.argument = argument
+        self.expected = expected
+        self.got = got
+        kind = type(got).__name__
+        super().__init__(f"argument {argument!r} must be {expected}; got {kind} {echo(got)}")
 
 
 class UnknownExampleRobot(ConstrainedControlError):
@@ -53,14 +228,12 @@ class UnknownExampleRobot(ConstrainedControlError):
     """
 
     def __init__(self, name: str, available: Sequence[str]) -> None:
-        import difflib
-
         self.name = name
         self.available = list(available)
-        close = difflib.get_close_matches(name, self.available, n=3)
+        close = suggest(name, self.available, n=3)
         hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
         super().__init__(
-            f"unknown example robot {name!r}{hint}; choose one of: {', '.join(self.available)}"
+            f"unknown example robot {echo(name)}{hint}; choose one of: {', '.join(self.available)}"
         )
 
 
@@ -80,14 +253,12 @@ class _UnknownName(ConstrainedControlError):
     kind = "name"
 
     def __init__(self, name: str, valid: Sequence[str]) -> None:
-        import difflib
-
         self.name = name
         self.valid = list(valid)
-        close = difflib.get_close_matches(name, self.valid, n=1)
+        close = suggest(name, self.valid, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         super().__init__(
-            f"unknown {self.kind} {name!r}{hint}; valid {self.kind}s: {', '.join(self.valid)}"
+            f"unknown {self.kind} {echo(name)}{hint}; valid {self.kind}s: {echo_names(self.valid)}"
         )
 
 
@@ -218,6 +389,34 @@ class InvalidGains(ConstrainedControlError):
         super().__init__(f"invalid gains [{condition}]: {problem}")
 
 
+class SingularMassMatrix(ConstrainedControlError):
+    """The nominal model's joint-space inertia M(q) is singular at every configuration tried.
+
+    Some joints then move no mass (massless links, or a mass on the joint's axis), so
+    M(q) q̈ = τ has no unique solution and the reduced dynamics cannot be formed.
+
+    Attributes:
+        path: The URDF.
+        joints: The joints spanning M's null space.
+        links: The massless links those joints carry.
+        eigenvalue: λmin(M) / λmax(M) at the last configuration tried.
+    """
+
+    def __init__(
+        self,
+        path: str,
+        joints: Sequence[str],
+        links: Sequence[str],
+        eigenvalue: float,
+        problem: str,
+    ) -> None:
+        self.path = path
+        self.joints = list(joints)
+        self.links = list(links)
+        self.eigenvalue = eigenvalue
+        super().__init__(f"URDF {echo_path(path)}: {problem}")
+
+
 class InconsistentInertia(ConstrainedControlError):
     """A link's inertial parameters are not those of a physical rigid body.
 
@@ -229,7 +428,7 @@ class InconsistentInertia(ConstrainedControlError):
     def __init__(self, link: str, problem: str) -> None:
         self.link = link
         self.problem = problem
-        super().__init__(f"link {link!r}: {problem}")
+        super().__init__(f"link {echo(link)}: {problem}")
 
 
 class InvalidUncertainty(ConstrainedControlError):

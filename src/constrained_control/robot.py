@@ -6,23 +6,50 @@ applies a gravity override and keeps what is needed to build the visual and coll
 geometry later (for rendering). Only models with ``nq == nv`` (revolute and prismatic
 joints) are accepted, since the reduction of :mod:`constrained_control.reduced` works in
 joint coordinates.
+
+A URDF is untrusted input (README "Errors"). Before Pinocchio sees it, its size is bounded
+(:data:`MAX_URDF_BYTES`, :data:`MAX_LINKS` links and joints, :data:`MAX_DEPTH` joints in a
+chain, :data:`MAX_NESTING` levels of XML, :data:`MAX_NAME` characters per name: Pinocchio's
+parser crashes on a 5,000-link chain); every mesh and texture it names must lie inside the
+allowed roots (:mod:`constrained_control.mesh_paths`); and after it is built, its inertial
+parameters must be those of rigid bodies and M(q) must be positive definite
+(:func:`check_nominal_inertias`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
+import math
+import os
 import re
+import tempfile
+import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import JointNotFound, RobotLoadError, UnknownExampleRobot, UnsupportedModel
+from . import _validate as arg
+from .errors import (
+    InconsistentInertia,
+    JointNotFound,
+    ModelTooLarge,
+    RobotLoadError,
+    SingularMassMatrix,
+    UnknownExampleRobot,
+    UnsupportedModel,
+    clip,
+    echo,
+    echo_names,
+    os_problem,
+)
+from .mesh_paths import allowed_roots, check_geometry_model, check_urdf_meshes
 
 #: Short names for the example-robot-data URDFs most used with this toolkit. Every other URDF
 #: of the package is reachable by its file stem (e.g. ``"double_pendulum_simple"``).
@@ -34,7 +61,23 @@ EXAMPLE_ALIASES: dict[str, str] = {
     "double_pendulum": "double_pendulum_description/urdf/double_pendulum.urdf",
 }
 
-_MAX_URDF_BYTES = 50_000_000
+#: Largest URDF [bytes] (the largest example-robot-data URDF has 133 kB).
+MAX_URDF_BYTES = 10_000_000
+#: Most ``<link>`` (and most ``<joint>``) elements; Pinocchio's parser needs memory and stack
+#: growing with the chain and crashes (segmentation fault) at a 5,000-link chain.
+MAX_LINKS = 1000
+#: Most joints from the root to any link.
+MAX_DEPTH = 256
+#: Most levels of XML elements inside elements (a URDF needs 6).
+MAX_NESTING = 64
+#: Most characters of a robot, link or joint name.
+MAX_NAME = 200
+
+_EIG_TOL = 1e-12  # [kg m²] allowed negative eigenvalue / triangle-inequality slack
+#: M(q) counts as singular when λmin(M) <= _SINGULAR_RATIO λmax(M).
+_SINGULAR_RATIO = 1e-12
+#: Random configurations (seeded) tried when M is singular at the neutral configuration.
+_MASS_MATRIX_TRIALS = 3
 
 
 def example_robots_dir() -> Path:
@@ -73,7 +116,9 @@ def resolve_example_robot(name: str) -> tuple[Path, list[Path]]:
 
     Raises:
         UnknownExampleRobot: When ``name`` is not one of :func:`available_example_robots`.
+        InvalidArgument: ``name`` is not a str.
     """
+    arg.string(name, "name")
     robots = available_example_robots()
     if name not in robots:
         raise UnknownExampleRobot(name, sorted(robots))
@@ -82,15 +127,29 @@ def resolve_example_robot(name: str) -> tuple[Path, list[Path]]:
     return robots[name], [example_robots_dir().parent.parent]
 
 
-def check_urdf_text(path: str, text: str) -> None:
-    """Refuse URDF text that is not plain, well-formed XML with a ``<robot>`` root.
+def check_urdf_text(path: str, text: str) -> ET.Element:
+    """Refuse URDF text that is not plain, well-formed XML with a ``<robot>`` root, or that is
+    too large for Pinocchio; return the parsed ``<robot>`` element.
 
     XML entity and DOCTYPE declarations are refused outright: they are never needed in a
-    URDF and entity expansion ("billion laughs") can hang a parser or exhaust memory.
+    URDF and entity expansion ("billion laughs") can hang a parser or exhaust memory. The
+    size bounds (:data:`MAX_URDF_BYTES`, :data:`MAX_NESTING`, :data:`MAX_LINKS`,
+    :data:`MAX_DEPTH`, :data:`MAX_NAME`) are checked before Pinocchio parses anything.
 
     Raises:
         RobotLoadError: Naming the line and what is wrong.
+        ModelTooLarge: A size bound is exceeded (its ``quantity``, ``value`` and ``limit``).
+        InvalidArgument: ``text`` is not a str.
     """
+    arg.string(text, "text")
+    if len(text) > MAX_URDF_BYTES:
+        raise ModelTooLarge(
+            path,
+            "bytes",
+            len(text),
+            MAX_URDF_BYTES,
+            f"{len(text)} characters, more than the {MAX_URDF_BYTES} a URDF may have",
+        )
     match = re.search(r"<!\s*(DOCTYPE|ENTITY)", text, flags=re.IGNORECASE)
     if match:
         line = text.count("\n", 0, match.start()) + 1
@@ -102,11 +161,115 @@ def check_urdf_text(path: str, text: str) -> None:
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
-        raise RobotLoadError(path, f"malformed XML ({exc}); fix the file") from exc
+        raise RobotLoadError(path, f"malformed XML ({clip(str(exc))}); fix the file") from exc
     if root.tag != "robot":
-        raise RobotLoadError(path, f"root element is <{root.tag}>, expected <robot>")
+        raise RobotLoadError(path, f"root element is <{echo(root.tag)[1:-1]}>, expected <robot>")
     if root.find("link") is None:
         raise RobotLoadError(path, "the <robot> has no <link>; a URDF needs at least one link")
+    _check_urdf_size(path, root)
+    return root
+
+
+def _check_urdf_size(path: str, root: ET.Element) -> None:
+    nesting = _nesting(root)
+    if nesting > MAX_NESTING:
+        raise ModelTooLarge(
+            path,
+            "nesting",
+            nesting,
+            MAX_NESTING,
+            f"XML elements nested more than {MAX_NESTING} deep; a URDF needs 6 levels",
+        )
+    links, joints = root.findall("link"), root.findall("joint")
+    for kind, items in (("link", links), ("joint", joints)):
+        if len(items) > MAX_LINKS:
+            raise ModelTooLarge(
+                path,
+                f"{kind}s",
+                len(items),
+                MAX_LINKS,
+                f"{len(items)} <{kind}> elements, more than the {MAX_LINKS} a model may have; "
+                "split the robot into smaller URDFs",
+            )
+    named = [("robot", root)] + [("link", el) for el in links] + [("joint", el) for el in joints]
+    for kind, el in named:
+        name = el.get("name") or ""
+        if len(name) > MAX_NAME:
+            raise ModelTooLarge(
+                path,
+                "name",
+                len(name),
+                MAX_NAME,
+                f"a {kind} name {echo(name, 40)} is longer than {MAX_NAME} characters; shorten it",
+            )
+    parent: dict[str, str] = {}
+    for joint in joints:
+        p, c = joint.find("parent"), joint.find("child")
+        if p is not None and c is not None and p.get("link") and c.get("link"):
+            parent.setdefault(str(c.get("link")), str(p.get("link")))
+    depth: dict[str, int] = {}
+    for link in parent:
+        chain: list[str] = []
+        node: str | None = link
+        while node is not None and node not in depth and node not in chain:
+            chain.append(node)
+            node = parent.get(node)
+        base = depth.get(node, 0) if node is not None else -1
+        for k, name in enumerate(reversed(chain)):
+            depth[name] = base + k + 1
+        deepest = depth.get(link, 0)
+        if deepest > MAX_DEPTH:
+            raise ModelTooLarge(
+                path,
+                "depth",
+                deepest,
+                MAX_DEPTH,
+                f"link {echo(link, 40)} is {deepest} joints from the root, more than the "
+                f"{MAX_DEPTH} a chain may have",
+            )
+
+
+def _nesting(root: ET.Element) -> int:
+    deepest = 0
+    stack = [(root, 1)]
+    while stack:
+        el, level = stack.pop()
+        deepest = max(deepest, level)
+        if deepest > MAX_NESTING:
+            break
+        stack.extend((child, level + 1) for child in el)
+    return deepest
+
+
+@contextlib.contextmanager
+def _captured_stderr() -> Iterator[list[str]]:
+    """Capture what C++ code writes to file descriptor 2 (urdfdom's parse errors).
+
+    Yields a list that, after the block, holds the captured lines; nothing reaches the
+    terminal, so a refused URDF gives one error line, not the parser's log too.
+    """
+    lines: list[str] = []
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to redirect
+        yield lines
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            raw = tmp.read(64_000).decode("utf-8", "replace")
+            lines.extend(ln.strip() for ln in raw.splitlines() if ln.strip())
+
+
+def _parser_message(exc: BaseException, lines: Sequence[str]) -> str:
+    errors = [ln for ln in lines if ln.lower().startswith("error")]
+    first = errors[0] if errors else ""
+    return clip(f"{exc}: {first}" if first else str(exc))
 
 
 @dataclass(eq=False)
@@ -121,6 +284,10 @@ class Robot:
         locked_joints: Names of the joints locked at their reference position.
         full_model: The model before locking.
         q_reference: Configuration of ``full_model`` at which locked joints are held.
+        urdf_text: The URDF text the model was built from.
+        allowed_roots: The folders its meshes and textures may be read from (symbolic
+            links resolved; see :mod:`constrained_control.mesh_paths`). Empty: the URDF's
+            folder, ``package_dirs`` and the example-robot-data tree.
     """
 
     model: pin.Model
@@ -131,6 +298,7 @@ class Robot:
     full_model: pin.Model | None = None
     q_reference: np.ndarray | None = None
     urdf_text: str | None = None
+    allowed_roots: tuple[Path, ...] = ()
 
     @property
     def nq(self) -> int:
@@ -167,9 +335,11 @@ class Robot:
 
         Raises:
             FrameNotFound: Listing the model's frames when there is none of that name.
+            InvalidArgument: ``name`` is not a str.
         """
         from .errors import FrameNotFound
 
+        arg.string(name, "name")
         if not self.model.existFrame(name):
             raise FrameNotFound(name, self.frame_names)
         return int(self.model.getFrameId(name))
@@ -179,7 +349,9 @@ class Robot:
 
         Raises:
             JointNotFound: Listing the movable joints when there is none of that name.
+            InvalidArgument: ``name`` is not a str.
         """
+        arg.string(name, "name")
         names = self.joint_names_v
         if name not in names:
             raise JointNotFound(name, names)
@@ -191,30 +363,53 @@ class Robot:
 
     @cached_property
     def visual_model(self) -> pin.GeometryModel:
-        """The visual geometry (built on first use, after locking)."""
+        """The visual geometry (built on first use, after locking; its files checked).
+
+        Raises:
+            UnsafeMeshPath: A mesh or texture outside :attr:`allowed_roots`.
+            RobotLoadError: Pinocchio cannot load the geometry.
+        """
         return self._build_geometry(pin.GeometryType.VISUAL)
 
     @cached_property
     def collision_model(self) -> pin.GeometryModel:
-        """The collision geometry (built on first use, after locking)."""
+        """The collision geometry (built on first use, after locking; its files checked).
+
+        The viewer loads it too (hidden), so it obeys the same rule as :attr:`visual_model`.
+        """
         return self._build_geometry(pin.GeometryType.COLLISION)
+
+    @property
+    def roots(self) -> tuple[Path, ...]:
+        """The folders this robot's meshes and textures may be read from."""
+        if self.allowed_roots:
+            return self.allowed_roots
+        own = [self.urdf_path.parent] if self.urdf_path is not None else []
+        return allowed_roots([*own, *self.package_dirs])
 
     def _build_geometry(self, kind: pin.GeometryType) -> pin.GeometryModel:
         full = self.full_model if self.full_model is not None else self.model
         dirs = [str(p) for p in self.package_dirs]
+        label = str(self.urdf_path) if self.urdf_path is not None else "<urdf text>"
+        roots = self.roots
+        text = self.urdf_text
+        if text is None and self.urdf_path is not None:
+            try:
+                text = self.urdf_path.read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as exc:
+                raise RobotLoadError(label, f"cannot read it ({clip(str(exc))})") from exc
+        # what assimp will open, checked before it opens it; then what the viewer will open
+        check_urdf_meshes(label, check_urdf_text(label, text or ""), dirs, roots)
         try:
-            if self.urdf_path is not None:
-                geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, package_dirs=dirs)
-            else:
-                geom = pin.buildGeomFromUrdfString(
-                    full, self.urdf_text or "", kind, package_dirs=dirs
-                )
+            with _captured_stderr():
+                geom = pin.buildGeomFromUrdfString(full, text or "", kind, package_dirs=dirs)
         except (RuntimeError, ValueError, OSError) as exc:
             raise RobotLoadError(
-                str(self.urdf_path),
-                f"cannot load its {kind.name.lower()} geometry ({exc}); "
+                label,
+                f"cannot load its {kind.name.lower()} geometry ({clip(str(exc))}); "
                 "check the mesh paths or add their folder to package_dirs",
             ) from exc
+        check_geometry_model(geom, roots, label)
         if self.locked_joints and self.full_model is not None:
             ids = [int(self.full_model.getJointId(n)) for n in self.locked_joints]
             _, geom = pin.buildReducedModel(self.full_model, geom, ids, self.q_reference)
@@ -240,7 +435,7 @@ def load_robot(
     *,
     example: str | None = None,
     locked_joints: Sequence[str] = (),
-    gravity: Sequence[float] | None = None,
+    gravity: Sequence[float] | np.ndarray | None = None,
     package_dirs: Sequence[str | Path] = (),
     base_dir: str | Path | None = None,
 ) -> Robot:
@@ -253,51 +448,79 @@ def load_robot(
         locked_joints: Joint names to lock at zero (e.g. the Panda's fingers).
         gravity: Gravity vector (3,) [m/s²] overriding Pinocchio's default (0, 0, −9.81).
         package_dirs: Extra folders to resolve ``package://`` mesh paths.
-        base_dir: Folder relative paths are resolved against (the spec file's folder).
+        base_dir: Folder relative paths are resolved against (the spec file's folder; the
+            current directory when None). Given, it is searched for meshes too.
 
     Returns:
         The loaded :class:`Robot`.
 
     Raises:
-        RobotLoadError: Missing, unsafe or malformed URDF.
+        RobotLoadError: Missing, unreadable, unsafe or malformed URDF, or a path too long
+            for the operating system.
+        ModelTooLarge: The URDF exceeds a size bound (:func:`check_urdf_text`).
+        UnsafeMeshPath: A mesh or texture outside the allowed roots (the URDF's folder,
+            ``package_dirs``, ``base_dir``, the example-robot-data tree).
+        InconsistentInertia, SingularMassMatrix: Unphysical inertial parameters
+            (:func:`check_nominal_inertias`).
         UnknownExampleRobot: Unknown example name.
         JointNotFound: A locked joint that the model does not have.
         UnsupportedModel: Joints with nq != nv left unlocked.
+        InvalidArgument: An argument of the wrong type, or a gravity that is not 3 finite
+            numbers.
     """
-    if (urdf is None) == (example is None):
+    urdf_path = arg.path(urdf, "urdf", optional=True)
+    example = arg.string(example, "example", optional=True)
+    locked = arg.strings(locked_joints, "locked_joints")
+    g = arg.vector(gravity, "gravity", 3) if gravity is not None else None
+    extra_dirs = arg.paths(package_dirs, "package_dirs")
+    base_arg = arg.path(base_dir, "base_dir", optional=True)
+    if (urdf_path is None) == (example is None):
         raise RobotLoadError("<none>", "give exactly one of urdf=... and example=...")
-    base = Path(base_dir) if base_dir is not None else Path.cwd()
-    dirs: list[Path] = []
-    for d in package_dirs:
-        p = Path(d)
-        dirs.append(p if p.is_absolute() else base / p)
+    base = base_arg if base_arg is not None else Path.cwd()
+    dirs: list[Path] = [p if p.is_absolute() else base / p for p in extra_dirs]
     if example is not None:
-        path, extra = resolve_example_robot(example)
-        dirs.extend(extra)
+        path, erd = resolve_example_robot(example)
+        dirs.extend(erd)
         name = example
     else:
-        path = Path(urdf)  # type: ignore[arg-type]
-        if not path.is_absolute():
-            path = base / path
+        assert urdf_path is not None
+        path = urdf_path if urdf_path.is_absolute() else base / urdf_path
         name = path.stem
-    dirs.extend([path.parent, base])
+    dirs.append(path.parent)
+    if base_arg is not None:
+        dirs.append(base)
 
-    if not path.is_file():
-        raise RobotLoadError(str(path), "file not found; check the path (relative to the spec)")
-    if path.stat().st_size > _MAX_URDF_BYTES:
-        raise RobotLoadError(str(path), f"file is larger than {_MAX_URDF_BYTES} bytes")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RobotLoadError(str(path), f"cannot read it as UTF-8 text ({exc})") from exc
+    text = _read_urdf(path)
     return robot_from_urdf_text(
         text,
         path=path,
         name=example or name,
-        locked_joints=locked_joints,
-        gravity=gravity,
+        locked_joints=locked,
+        gravity=g,
         package_dirs=dirs,
     )
+
+
+def _read_urdf(path: Path) -> str:
+    """The URDF's text, refusing what is missing, too large or not a file (one line)."""
+    label = str(path)
+    try:
+        if not path.is_file():
+            raise RobotLoadError(label, "file not found; check the path (relative to the spec)")
+        size = path.stat().st_size
+        if size > MAX_URDF_BYTES:
+            raise ModelTooLarge(
+                label,
+                "bytes",
+                size,
+                MAX_URDF_BYTES,
+                f"file is {size} bytes, more than the {MAX_URDF_BYTES} a URDF may have",
+            )
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise RobotLoadError(label, f"cannot read it as UTF-8 text ({clip(str(exc))})") from exc
+    except OSError as exc:
+        raise RobotLoadError(label, os_problem(exc, label)) from exc
 
 
 def robot_from_urdf_text(
@@ -306,23 +529,35 @@ def robot_from_urdf_text(
     path: Path | None = None,
     name: str | None = None,
     locked_joints: Sequence[str] = (),
-    gravity: Sequence[float] | None = None,
+    gravity: Sequence[float] | np.ndarray | None = None,
     package_dirs: Sequence[Path] = (),
 ) -> Robot:
     """Build a :class:`Robot` from URDF text (see :func:`load_robot` for the arguments).
 
-    ``path`` is where the text came from (for messages and geometry), if anywhere.
+    ``path`` is where the text came from (for messages and geometry), if anywhere. Meshes
+    and textures may be read from ``path``'s folder, ``package_dirs`` and the
+    example-robot-data tree only.
     """
-    label = str(path) if path is not None else "<urdf text>"
-    check_urdf_text(label, text)
+    arg.string(text, "text")
+    file = arg.path(path, "path", optional=True)
+    name = arg.string(name, "name", optional=True)
+    locked = arg.strings(locked_joints, "locked_joints")
+    g = arg.vector(gravity, "gravity", 3) if gravity is not None else None
+    dirs = arg.paths(package_dirs, "package_dirs")
+    label = str(file) if file is not None else "<urdf text>"
+    root = check_urdf_text(label, text)
+    roots = allowed_roots([*([file.parent] if file is not None else []), *dirs])
+    check_urdf_meshes(label, root, [str(d) for d in dirs], roots)
     try:
-        full = pin.buildModelFromXML(text)
+        with _captured_stderr() as log:
+            full = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
-        raise RobotLoadError(label, f"Pinocchio cannot build a model ({exc})") from exc
+        raise RobotLoadError(
+            label, f"Pinocchio cannot build a model ({_parser_message(exc, log)})"
+        ) from exc
     if full.nv == 0:
         raise RobotLoadError(label, "the model has no movable joint")
 
-    locked = tuple(locked_joints)
     movable = [str(n) for n in list(full.names)[1:]]
     for joint in locked:
         if joint not in movable:
@@ -336,20 +571,234 @@ def robot_from_urdf_text(
     if model.nv == 0:
         raise RobotLoadError(label, "every joint is locked; leave at least one free")
     _check_nq_equals_nv(model, label)
-    if gravity is not None:
-        g = np.asarray(gravity, dtype=float)
+    check_nominal_inertias(label, root, model)
+    if g is not None:
         model.gravity.linear = g
         full.gravity.linear = g
-    robot_name = name or ET.fromstring(text).get("name") or "robot"
+    robot_name = name or root.get("name") or "robot"
     return Robot(
         model=model,
         name=robot_name,
-        urdf_path=path,
-        package_dirs=list(package_dirs),
+        urdf_path=file,
+        package_dirs=list(dirs),
         locked_joints=locked,
         full_model=full,
         q_reference=q_ref,
         urdf_text=text,
+        allowed_roots=roots,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Physical consistency of the nominal model
+# --------------------------------------------------------------------------------------------
+
+
+class InertiaWarning(UserWarning):
+    """A nominal link's inertia violates the triangle inequality: no rigid body has it, but
+    M(q) stays positive definite, so the model is used as given (fix the URDF)."""
+
+
+def check_inertial(
+    link: str,
+    mass: float | None,
+    origin: np.ndarray,
+    inertia: np.ndarray,
+    *,
+    triangle: Literal["refuse", "warn"] = "refuse",
+) -> None:
+    """Refuse inertial parameters that no rigid body has.
+
+    Args:
+        link: Link name (for the message).
+        mass: Mass [kg].
+        origin: Pose of the inertial frame in the link frame (4, 4); its translation is the COM.
+        inertia: Inertia about the COM (3, 3) [kg m²], in the inertial frame's axes.
+        triangle: What a triangle-inequality violation does: ``"refuse"`` (raise) or
+            ``"warn"`` (an :class:`InertiaWarning`; for vendors' nominal URDFs, which often
+            have one and still give a positive definite M(q)).
+
+    Raises:
+        InconsistentInertia: Mass not > 0, a non-finite number, a non-symmetric or indefinite
+            inertia, or (``triangle="refuse"``) principal moments violating the triangle
+            inequality I1 + I2 >= I3.
+    """
+    if mass is None or not math.isfinite(mass):
+        raise InconsistentInertia(link, f"mass {mass} is not a finite number; give a mass > 0 kg")
+    if mass <= 0.0:
+        raise InconsistentInertia(link, f"mass {mass} kg is not positive; give a mass > 0 kg")
+    if not np.all(np.isfinite(origin)):
+        raise InconsistentInertia(
+            link, "the centre of mass / inertial origin is not finite; give finite numbers"
+        )
+    if not np.all(np.isfinite(inertia)):
+        raise InconsistentInertia(link, "the inertia has non-finite entries; give finite numbers")
+    scale = max(1.0, float(np.max(np.abs(inertia))))
+    if np.max(np.abs(inertia - inertia.T)) > _EIG_TOL * scale:
+        raise InconsistentInertia(link, "the inertia tensor is not symmetric; fix ixy, ixz, iyz")
+    moments = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+    shown = ", ".join(f"{m:.6g}" for m in moments)
+    if moments[0] < -_EIG_TOL:
+        raise InconsistentInertia(
+            link,
+            f"inertia is not positive semi-definite (principal moments {shown} kg m²); "
+            "make the products of inertia smaller than the moments (all eigenvalues >= 0)",
+        )
+    i1, i2, i3 = moments  # ascending: the binding permutation is i1 + i2 >= i3
+    if i1 + i2 < i3 - _EIG_TOL:
+        problem = (
+            f"inertia violates the triangle inequality (principal moments {shown} kg m²); "
+            "no rigid body has one principal moment larger than the sum of the other two, "
+            f"raise the smaller ones or lower {i3:.6g}"
+        )
+        if triangle == "refuse":
+            raise InconsistentInertia(link, problem)
+        warnings.warn(
+            f"link {echo(link)}: {problem} (used as given: M(q) is checked instead)",
+            InertiaWarning,
+            stacklevel=3,
+        )
+
+
+_INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+
+
+def _numbers(el: ET.Element | None, key: str, count: int, link: str, what: str) -> list[float]:
+    if el is None or el.get(key) is None:
+        return [0.0] * count  # absent: Pinocchio's default (it built the model)
+    raw = str(el.get(key))
+    try:
+        values = [float(x) for x in raw.split()]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        raise InconsistentInertia(
+            link, f"{what} {echo(raw, 60)} is not {count} number(s); fix the <inertial>"
+        )
+    return values
+
+
+def link_inertials(root: ET.Element) -> dict[str, tuple[float, np.ndarray, np.ndarray] | None]:
+    """Link name → (mass [kg], inertial origin (4, 4), inertia about the COM (3, 3) [kg m²])
+    as written in a parsed URDF, or None for a link without ``<inertial>``."""
+    out: dict[str, tuple[float, np.ndarray, np.ndarray] | None] = {}
+    for link in root.findall("link"):
+        name = str(link.get("name") or "")
+        inertial = link.find("inertial")
+        if inertial is None:
+            out[name] = None
+            continue
+        (mass,) = _numbers(inertial.find("mass"), "value", 1, name, "mass")
+        origin_el = inertial.find("origin")
+        xyz = _numbers(origin_el, "xyz", 3, name, "inertial origin xyz")
+        rpy = _numbers(origin_el, "rpy", 3, name, "inertial origin rpy")
+        origin = np.eye(4)
+        origin[:3, :3] = pin.rpy.rpyToMatrix(*rpy) if np.all(np.isfinite(rpy)) else np.nan
+        origin[:3, 3] = xyz
+        inertia_el = inertial.find("inertia")
+        ixx, iyy, izz, ixy, ixz, iyz = (
+            _numbers(inertia_el, key, 1, name, key)[0] for key in _INERTIA_KEYS
+        )
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        out[name] = (mass, origin, inertia)
+    return out
+
+
+def check_nominal_inertias(label: str, root: ET.Element, model: pin.Model) -> None:
+    """Refuse a nominal model that no physical robot has, or whose M(q) is singular.
+
+    The rule (README "Errors"):
+
+    1. Every link's ``<inertial>`` is finite and physical, as the truth plant's are
+       (:func:`check_inertial`: mass > 0, inertia symmetric positive semi-definite) — except
+       a **massless link**: mass 0 *and* inertia 0 (a mass of zero has no rotational
+       inertia, I = ∫ r² dm). A link without ``<inertial>`` is massless. A violated triangle
+       inequality is an :class:`InertiaWarning`, not a refusal: 9 of the 47
+       example-robot-data robots (Allegro, ANYmal, Go1, Romeo ...) ship such links, and
+       M(q), checked next, is what the dynamics need.
+    2. M(q) must be positive definite at a generic configuration: it is checked at the
+       neutral configuration and, where it is singular there (the paper's two-link arm,
+       whose link 1 is massless, is singular with the elbow straight), at seeded random
+       configurations within the joint limits. A model singular at all of them has joints
+       that move no mass (massless links, a mass on the joint's axis, a zero axis) and is
+       refused, naming those joints and their massless links.
+
+    Raises:
+        InconsistentInertia: Rule 1, naming the link.
+        SingularMassMatrix: Rule 2, naming the joints and links.
+        RobotLoadError: The model's kinematics are not finite.
+    """
+    inertials = link_inertials(root)
+    massless: set[str] = set()
+    for link, values in inertials.items():
+        if values is None:
+            massless.add(link)
+            continue
+        mass, origin, inertia = values
+        if mass == 0.0 and np.all(np.isfinite(origin)):
+            if np.all(inertia == 0.0):
+                massless.add(link)
+                continue
+            raise InconsistentInertia(
+                link,
+                "mass 0 kg with a nonzero inertia: a massless link has no rotational inertia "
+                "(I = integral of r^2 dm = 0); give it a mass > 0 kg or an inertia of zero",
+            )
+        check_inertial(link, mass, origin, inertia, triangle="warn")
+    _check_mass_matrix(label, model, massless)
+
+
+def _check_mass_matrix(label: str, model: pin.Model, massless: set[str]) -> None:
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    lo = np.nan_to_num(np.asarray(model.lowerPositionLimit, float), nan=-math.pi)
+    hi = np.nan_to_num(np.asarray(model.upperPositionLimit, float), nan=math.pi)
+    lo, hi = np.clip(lo, -math.pi, math.pi), np.clip(hi, -math.pi, math.pi)
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    configurations = [np.asarray(pin.neutral(model), float)] + [
+        rng.uniform(lo, hi) for _ in range(_MASS_MATRIX_TRIALS)
+    ]
+    ratio, vectors = 0.0, np.eye(model.nv)
+    for q in configurations:
+        M = np.asarray(pin.crba(model, data, q), float)
+        M = np.triu(M) + np.triu(M, 1).T
+        if not np.all(np.isfinite(M)):
+            bad = [
+                str(model.names[j])
+                for j in range(1, model.njoints)
+                if not np.all(np.isfinite(model.jointPlacements[j].homogeneous))
+            ]
+            where = f" (joint placements of {echo_names(bad)})" if bad else ""
+            raise RobotLoadError(
+                label, f"M(q) is not finite{where}; give finite joint origins and axes"
+            )
+        eig, vecs = np.linalg.eigh(M)
+        ratio = float(eig[0] / eig[-1]) if eig[-1] > 0.0 else 0.0
+        if eig[0] > _SINGULAR_RATIO * eig[-1] and eig[-1] > 0.0:
+            return
+        vectors = vecs[:, eig <= _SINGULAR_RATIO * max(float(eig[-1]), 0.0)]
+    weight = np.linalg.norm(vectors, axis=1) if vectors.size else np.ones(model.nv)
+    joints: list[str] = []
+    links: list[str] = []
+    for j in range(1, model.njoints):
+        idx, nv = int(model.idx_vs[j]), int(model.nvs[j])
+        if nv and float(np.max(weight[idx : idx + nv])) > 0.1:
+            joints.append(str(model.names[j]))
+            links.extend(
+                str(f.name)
+                for f in model.frames
+                if f.type == pin.FrameType.BODY and f.parentJoint == j and str(f.name) in massless
+            )
+    carried = f" (massless links: {echo_names(links)})" if links else ""
+    raise SingularMassMatrix(
+        label,
+        joints,
+        links,
+        ratio,
+        f"M(q) is singular at every configuration tried (the neutral one and "
+        f"{_MASS_MATRIX_TRIALS} random ones; lambda_min/lambda_max = {ratio:.2g}): joints "
+        f"{echo_names(joints)} move no mass{carried}; give those links mass and inertia, "
+        "check the joint axes, or lock the joints",
     )
 
 

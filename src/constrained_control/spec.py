@@ -7,11 +7,16 @@ The format (README "Scenario spec"): a ``[robot]`` table (``example`` or ``urdf`
 :mod:`tomllib` and validated with pydantic: unknown keys, wrong types, wrong vector lengths
 and non-finite numbers are errors that name the file, the table and the key. Spec text is
 data only; nothing in it is evaluated.
+
+Specs are untrusted input, so their size is bounded too: a file of at most
+:data:`MAX_SPEC_BYTES`, tables and arrays nested at most :data:`MAX_SPEC_NESTING` deep, names
+(frames, joints, links, example robots) of at most :data:`MAX_NAME` characters, the spec's
+``name`` one line of at most :data:`MAX_NAME` characters and its ``description`` at most
+:data:`MAX_DESCRIPTION`; an error message echoes at most ~200 characters of any value.
 """
 
 from __future__ import annotations
 
-import difflib
 import math
 import tomllib
 import typing
@@ -19,9 +24,36 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from . import _validate
+from .errors import echo, suggest
+from .robot import MAX_NAME
 
 _CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
+
+#: Largest spec file [bytes] (the shipped ones have 1–4 kB).
+MAX_SPEC_BYTES = 1_000_000
+#: Deepest nesting of tables and arrays (the shipped specs need 4: controller, Q, a row).
+MAX_SPEC_NESTING = 16
+#: Most characters of the spec's ``description``.
+MAX_DESCRIPTION = 4000
+#: Most characters of a path (PATH_MAX on Linux).
+MAX_PATH = 4096
+#: Most names in a list (joints, package folders, plant links): the most links a URDF has.
+MAX_NAMES = 1000
+
+Name = Annotated[str, StringConstraints(min_length=1, max_length=MAX_NAME)]
+PathText = Annotated[str, StringConstraints(min_length=1, max_length=MAX_PATH)]
+Names = Annotated[list[Name], Field(max_length=MAX_NAMES)]
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 PositiveFloat = Annotated[float, Field(gt=0.0)]
@@ -37,11 +69,11 @@ class RobotSpec(BaseModel):
     """``[robot]``: where the model comes from."""
 
     model_config = _CONFIG
-    example: str | None = None
-    urdf: str | None = None
-    locked_joints: list[str] = []
+    example: Name | None = None
+    urdf: PathText | None = None
+    locked_joints: Names = []
     gravity: Vec3 | None = None
-    package_dirs: list[str] = []
+    package_dirs: Annotated[list[PathText], Field(max_length=MAX_NAMES)] = []
 
     @model_validator(mode="after")
     def _one_source(self) -> RobotSpec:
@@ -52,7 +84,7 @@ class RobotSpec(BaseModel):
 
 class _ConstraintBase(BaseModel):
     model_config = _CONFIG
-    frame: str
+    frame: Name
 
 
 class PlaneSpec(_ConstraintBase):
@@ -134,7 +166,7 @@ class PartitionSpec(BaseModel):
     """``[partition]``: the force coordinates q1, by joint name."""
 
     model_config = _CONFIG
-    force_coordinates: list[str] | None = None
+    force_coordinates: Names | None = None
 
 
 class InitialSpec(BaseModel):
@@ -146,7 +178,7 @@ class InitialSpec(BaseModel):
 
     model_config = _CONFIG
     q: list[float] | None = None
-    joints: dict[str, float] | None = None
+    joints: Annotated[dict[Name, float], Field(max_length=MAX_NAMES)] | None = None
 
     @model_validator(mode="after")
     def _one(self) -> InitialSpec:
@@ -242,7 +274,7 @@ class LinkSpec(BaseModel):
     """``[[plant.link]]``: the true inertial parameters of one link (only those given)."""
 
     model_config = _CONFIG
-    name: str
+    name: Name
     mass: PositiveFloat | None = None
     com: Vec3 | None = None
     inertia: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
@@ -252,7 +284,7 @@ class PayloadSpec(BaseModel):
     """``[plant.payload]``: an unknown payload rigidly attached to a link."""
 
     model_config = _CONFIG
-    link: str
+    link: Name
     mass: PositiveFloat
     com: Vec3 = [0.0, 0.0, 0.0]
     inertia: Annotated[list[float], Field(min_length=6, max_length=6)] = [0.0] * 6
@@ -280,7 +312,7 @@ class PlantSpec(BaseModel):
     mass_scale: Annotated[list[float], Field(min_length=2, max_length=2)] = [1.0, 1.0]
     inertia_scale: Annotated[list[float], Field(min_length=2, max_length=2)] = [1.0, 1.0]
     com_offset: NonNegative = 0.0
-    link: list[LinkSpec] = []
+    link: Annotated[list[LinkSpec], Field(max_length=MAX_NAMES)] = []
     payload: PayloadSpec | None = None
     two_link: TwoLinkSpec | None = None
 
@@ -321,11 +353,23 @@ class SimulationSpec(BaseModel):
 
 
 class ScenarioSpec(BaseModel):
-    """The whole validated spec."""
+    """The whole validated spec.
+
+    ``name`` (a title for figures and reports) is one line of at most :data:`MAX_NAME`
+    characters; ``description`` at most :data:`MAX_DESCRIPTION`.
+    """
 
     model_config = _CONFIG
-    name: str | None = None
-    description: str | None = None
+    name: Name | None = None
+    description: Annotated[str, StringConstraints(max_length=MAX_DESCRIPTION)] | None = None
+
+    @field_validator("name")
+    @classmethod
+    def _one_line(cls, v: str | None) -> str | None:
+        if v is not None and not v.isprintable():
+            raise ValueError("the name must be one line of printable characters")
+        return v
+
     robot: RobotSpec
     constraint: list[ConstraintSpec] = Field(min_length=1)
     partition: PartitionSpec = PartitionSpec()
@@ -410,7 +454,7 @@ def _suggest_list(name: str, valid: list[str]) -> str:
 
 
 def _suggest(name: str, valid: list[str]) -> str:
-    close = difflib.get_close_matches(name, valid, n=1)
+    close = suggest(name, valid, n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
@@ -422,21 +466,22 @@ def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[st
         name = str(loc[-1])
         if not table:
             valid = list(ScenarioSpec.model_fields)
-            return "", f"unknown table or key {name!r}{_suggest_list(name, valid)}"
-        problem = f"unknown key {name!r}"
+            return "", f"unknown table or key {echo(name)}{_suggest_list(name, valid)}"
+        problem = f"unknown key {echo(name)}"
         if model is not None and not rest:
             problem += _suggest_list(name, list(model.model_fields)).replace(
                 "; valid:", "; valid keys:"
             )
         return table, problem
     table, rest, _ = _walk(loc, data)
-    key = f"key {'.'.join(rest)!r}" if rest else ""
+    key = f"key {echo('.'.join(rest))}" if rest else ""
     if kind == "missing":
         return table, f"missing {key}" if key else "missing table"
     if kind == "union_tag_invalid":
         ctx = err.get("ctx", {})
         return table, (
-            f"unknown surface {ctx.get('tag')!r}; valid surfaces: {ctx.get('expected_tags', '')}"
+            f"unknown surface {echo(ctx.get('tag'))}; valid surfaces: "
+            f"{ctx.get('expected_tags', '')}"
         )
     if kind == "union_tag_not_found":
         return table, "missing key 'surface' (plane, sphere, cylinder, circle, line or point)"
@@ -444,7 +489,7 @@ def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[st
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
     got = err.get("input")
-    shown = "" if isinstance(got, dict) else f" (got {got!r})"
+    shown = "" if isinstance(got, dict) else f" (got {echo(got)})"
     where = f"{key}: " if key else ""
     return table, f"{where}{msg}{shown}"
 
@@ -453,10 +498,22 @@ def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec
     """Validate a parsed spec mapping.
 
     Raises:
-        SpecError: Naming ``path``, the table and the key of the first problem.
+        SpecError: Naming ``path``, the table and the key of the first problem (also for
+            tables and arrays nested deeper than :data:`MAX_SPEC_NESTING`).
+        InvalidArgument: ``data`` is not a mapping or ``path`` not a str.
     """
-    from .errors import SpecError
+    from .errors import InvalidArgument, SpecError
 
+    if not isinstance(data, Mapping):
+        raise InvalidArgument("data", "a mapping shaped like the TOML spec", data)
+    _validate.string(path, "path")
+    depth = _nesting(data)
+    if depth > MAX_SPEC_NESTING:
+        raise SpecError(
+            path,
+            "",
+            f"tables and arrays are nested more than {MAX_SPEC_NESTING} deep; a spec needs 4",
+        )
     try:
         return ScenarioSpec.model_validate(dict(data))
     except ValidationError as exc:
@@ -467,26 +524,59 @@ def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec
         raise SpecError(path, table, problem + more) from exc
 
 
+def _nesting(data: Any) -> int:
+    """Depth of nested mappings and lists (iterative: a hostile depth cannot overflow)."""
+    deepest = 0
+    stack: list[tuple[Any, int]] = [(data, 0)]
+    while stack:
+        node, level = stack.pop()
+        if isinstance(node, Mapping):
+            children: Any = node.values()
+        elif isinstance(node, list | tuple):
+            children = node
+        else:
+            continue
+        deepest = max(deepest, level + 1)
+        if deepest > MAX_SPEC_NESTING:
+            break
+        stack.extend((child, level + 1) for child in children)
+    return deepest
+
+
 def read_spec(path: str | Path) -> tuple[ScenarioSpec, Path]:
     """Read and validate a spec file; return it and the folder it lives in.
 
     Raises:
-        SpecError: Missing file, malformed TOML or invalid content.
+        SpecError: Missing, unreadable or too large file (or a path too long for the
+            operating system), malformed or too deeply nested TOML, or invalid content.
+        InvalidArgument: ``path`` is not a str or os.PathLike.
     """
-    from .errors import SpecError
+    from .errors import SpecError, os_problem
 
-    p = Path(path)
-    if not p.is_file():
-        raise SpecError(str(p), "", "file not found; give the path of a scenario .toml")
+    p = _validate.path(path, "path")
     try:
+        if not p.is_file():
+            raise SpecError(str(p), "", "file not found; give the path of a scenario .toml")
+        size = p.stat().st_size
+        if size > MAX_SPEC_BYTES:
+            raise SpecError(
+                str(p), "", f"file is {size} bytes, more than the {MAX_SPEC_BYTES} a spec may have"
+            )
         raw = p.read_bytes()
         data = tomllib.loads(raw.decode("utf-8"))
     except OSError as exc:
-        raise SpecError(str(p), "", f"cannot read it ({exc})") from exc
+        raise SpecError(str(p), "", os_problem(exc, str(p))) from exc
     except UnicodeDecodeError as exc:
         raise SpecError(str(p), "", f"not UTF-8 text ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(str(p), "", f"malformed TOML: {exc}") from exc
+    except RecursionError as exc:
+        raise SpecError(
+            str(p),
+            "",
+            f"tables or arrays are nested too deep to parse; a spec needs 4 levels "
+            f"(at most {MAX_SPEC_NESTING})",
+        ) from exc
     return validate_spec(data, str(p)), p.resolve().parent
 
 

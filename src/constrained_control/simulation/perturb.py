@@ -44,7 +44,7 @@ from ..errors import (
     JointNotFound,
     RobotLoadError,
 )
-from ..robot import check_urdf_text
+from ..robot import check_inertial, check_urdf_text
 
 __all__ = [
     "InconsistentInertia",
@@ -183,50 +183,6 @@ def _vec3(link: str, values: Sequence[float], what: str) -> np.ndarray:
     if vec.shape != (3,):
         raise InconsistentInertia(link, f"{what} needs 3 numbers (x, y, z) [m], got {vec.size}")
     return vec
-
-
-def check_inertial(link: str, mass: float | None, origin: np.ndarray, inertia: np.ndarray) -> None:
-    """Refuse inertial parameters that no rigid body has.
-
-    Args:
-        link: Link name (for the message).
-        mass: Mass [kg].
-        origin: Pose of the inertial frame in the link frame (4, 4); its translation is the COM.
-        inertia: Inertia about the COM (3, 3) [kg m²], in the inertial frame's axes.
-
-    Raises:
-        InconsistentInertia: Mass not > 0, a non-finite number, a non-symmetric or indefinite
-            inertia, or principal moments violating the triangle inequality I1 + I2 >= I3.
-    """
-    if mass is None or not math.isfinite(mass):
-        raise InconsistentInertia(link, f"mass {mass} is not a finite number; give a mass > 0 kg")
-    if mass <= 0.0:
-        raise InconsistentInertia(link, f"mass {mass} kg is not positive; give a mass > 0 kg")
-    if not np.all(np.isfinite(origin)):
-        raise InconsistentInertia(
-            link, "the centre of mass / inertial origin is not finite; give finite numbers"
-        )
-    if not np.all(np.isfinite(inertia)):
-        raise InconsistentInertia(link, "the inertia has non-finite entries; give finite numbers")
-    scale = max(1.0, float(np.max(np.abs(inertia))))
-    if np.max(np.abs(inertia - inertia.T)) > _EIG_TOL * scale:
-        raise InconsistentInertia(link, "the inertia tensor is not symmetric; fix ixy, ixz, iyz")
-    moments = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
-    shown = ", ".join(f"{m:.6g}" for m in moments)
-    if moments[0] < -_EIG_TOL:
-        raise InconsistentInertia(
-            link,
-            f"inertia is not positive semi-definite (principal moments {shown} kg m²); "
-            "make the products of inertia smaller than the moments (all eigenvalues >= 0)",
-        )
-    i1, i2, i3 = moments  # ascending: the binding permutation is i1 + i2 >= i3
-    if i1 + i2 < i3 - _EIG_TOL:
-        raise InconsistentInertia(
-            link,
-            f"inertia violates the triangle inequality (principal moments {shown} kg m²); "
-            "no rigid body has one principal moment larger than the sum of the other two, "
-            f"raise the smaller ones or lower {i3:.6g}",
-        )
 
 
 # --------------------------------------------------------------------------------------------
