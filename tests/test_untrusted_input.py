@@ -647,6 +647,21 @@ def test_spec_errors_echo_a_bounded_part_of_the_input(change) -> None:
     one_line(exc, "paper.toml")
 
 
+def test_run_settings_echo_a_bounded_part_of_the_input(tmp_path: Path) -> None:
+    """A value checked after validation (the disturbance, by the plant) is echoed bounded."""
+    from constrained_control import InvalidDisturbance, load_experiment
+
+    spec = tmp_path / "paper.toml"
+    text = PAPER.read_text(encoding="utf-8").replace(
+        "value = [1.0, 1.0]", "value = [" + "1.0, " * 100_000 + "1.0]"
+    )
+    assert "1.0, 1.0, 1.0" in text
+    spec.write_text(text, encoding="utf-8")
+    shutil.copy(TWO_LINK, tmp_path / "two_link.urdf")
+    exc = refuses(InvalidDisturbance, load_experiment, spec)
+    one_line(exc, "disturbance value", "2 finite numbers")
+
+
 def test_long_urdf_path_is_one_line(tmp_path: Path) -> None:
     spec = tmp_path / "spec.toml"
     spec.write_text(PAPER.read_text(encoding="utf-8").replace("two_link.urdf", "u" * 251 + ".urdf"))

@@ -29,6 +29,7 @@ from .._fast import absmax
 from ..constraint import ConstraintSet, FrameConstraint
 from ..errors import (
     InvalidDisturbance,
+    echo,
 )
 from ..reduced import ReducedDynamics
 from ..robot import Robot
@@ -80,7 +81,7 @@ class Disturbance:
             if arr.shape != (nv,) or not np.all(np.isfinite(arr)):
                 raise InvalidDisturbance(
                     f"disturbance {what} must be {nv} finite numbers (one per joint) or one "
-                    f"scalar, got {np.asarray(x).tolist()}"
+                    f"scalar, got {echo(np.asarray(x).tolist())}"
                 )
             return arr
 
