@@ -43,7 +43,7 @@ from ..constraint import (
     constraint_model,
     constraint_work,
 )
-from ..errors import InvalidDisturbance, KernelStatus, StateError
+from ..errors import InvalidDisturbance, KernelStatus, StateError, echo
 from ..layout import allocate, take, take2
 from ..reduced import ReducedDynamics
 from ..robot import Robot
@@ -116,7 +116,7 @@ class Disturbance:
             if arr.shape != (nv,) or not np.all(np.isfinite(arr)):
                 raise InvalidDisturbance(
                     f"disturbance {what} must be {nv} finite numbers (one per joint) or one "
-                    f"scalar, got {np.asarray(x).tolist()}"
+                    f"scalar, got {echo(np.asarray(x).tolist())}"
                 )
             return arr
 
