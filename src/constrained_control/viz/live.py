@@ -1,4 +1,9 @@
-"""The live view: the run rendered in meshcat as it is computed, paced to real time × speed."""
+"""The live view: the run rendered in meshcat as it is computed, paced to real time × speed.
+
+The viewer never stops the run: if the meshcat server stops answering (its socket has a
+timeout, :meth:`~.server.LoopbackServer.visualizer`), the view stops drawing, says why in
+:attr:`LiveView.failure`, and the run goes on at full speed.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,7 @@ import time
 from typing import Any
 
 import numpy as np
+import zmq
 
 from .scene import TaskScene
 
@@ -32,16 +38,24 @@ class LiveView:
         self._next = 0.0
         self._wall0: float | None = None
         self.frames = 0
+        self.failure: str | None = None
 
     def __call__(self, t: float, q: np.ndarray, lam: np.ndarray, lam_d: np.ndarray) -> None:
         """One control tick: redraw when a frame is due, then wait for the wall clock."""
-        if t + 1e-12 < self._next:
+        if self.failure is not None or t + 1e-12 < self._next:
             return
         if self._wall0 is None:
             self._wall0 = time.perf_counter() - t / self.speed
         self._next = t + self.period
-        self.scene.show(self.vis, q, lam, lam_d)
-        self.scene.extend_trace(self.vis, q)
+        try:
+            self.scene.show(self.vis, q, lam, lam_d)
+            self.scene.extend_trace(self.vis, q)
+        except zmq.ZMQError as exc:
+            self.failure = (
+                f"the live viewer stopped drawing at t = {t:.3f} s: the meshcat server did not "
+                f"answer ({exc}); the run went on without it"
+            )
+            return
         self.frames += 1
         lag = self._wall0 + t / self.speed - time.perf_counter()
         if lag > 0:

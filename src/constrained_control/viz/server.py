@@ -1,8 +1,12 @@
 """A meshcat server that listens on 127.0.0.1 only, and never outlives its parent.
 
 meshcat 0.3.2's server binds its web server to every interface (``app.listen(port)`` with no
-address). :func:`main` runs the same server with the HTTP listener bound to loopback (ZeroMQ is
-already bound to 127.0.0.1) and a watchdog that exits when the parent process is gone.
+address) and answers any ``Host``. :func:`main` runs the same server (meshcat's own handlers,
+subclassed) with the HTTP listener bound to loopback (ZeroMQ is already bound to 127.0.0.1),
+403 for a ``Host`` or websocket ``Origin`` other than ``127.0.0.1:PORT`` or
+``localhost:PORT`` (DNS rebinding), its output sent to /dev/null once it is up, and a watchdog
+that exits when the parent process is gone (also when it is an unreaped zombie).
+meshcat's ZeroMQ port has no authentication: any local process can draw into the scene.
 :class:`LoopbackServer` starts it as a child process and stops it on ``close()``, on SIGTERM
 or SIGINT of the parent (the handlers are installed by :func:`handle_termination`), and at exit.
 """
@@ -11,14 +15,18 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import io
 import os
 import re
+import select
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+import urllib.parse
 from types import FrameType
-from typing import Any
+from typing import Any, NoReturn
 
 from ..errors import (
     ViewerError,
@@ -30,6 +38,10 @@ LOOPBACK = "127.0.0.1"
 class LoopbackServer:
     """A meshcat server child process bound to 127.0.0.1.
 
+    The child's output is read only until it prints its URLs; then it sends its stdout and
+    stderr to /dev/null itself (meshcat prints a line for every websocket opened and closed:
+    a pipe nobody reads would fill and block the server).
+
     Attributes:
         zmq_url: Where ``meshcat.Visualizer(zmq_url=...)`` connects.
         web_url: The page to open in a browser.
@@ -38,27 +50,44 @@ class LoopbackServer:
 
     def __init__(self, timeout: float = 20.0) -> None:
         args = [sys.executable, "-u", "-m", "constrained_control.viz.server", str(os.getpid())]
+        # the child's stderr until it is up (closed by close())
+        self._errors = tempfile.TemporaryFile()  # noqa: SIM115
         self.process = subprocess.Popen(
-            args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._errors
         )
         self.zmq_url = ""
         self.web_url = ""
         deadline = time.monotonic() + timeout
         assert self.process.stdout is not None
-        while not (self.zmq_url and self.web_url):
-            if self.process.poll() is not None or time.monotonic() > deadline:
-                err = self.process.stderr.read() if self.process.stderr else ""
-                self.close()
-                raise ViewerError(
-                    f"the meshcat server did not start ({err.strip()[-200:] or 'timeout'}); "
-                    "check that meshcat and pyzmq are installed"
-                )
-            line = self.process.stdout.readline().strip()
-            if line.startswith("zmq_url="):
-                self.zmq_url = line.split("=", 1)[1]
-            elif line.startswith("web_url="):
-                self.web_url = line.split("=", 1)[1]
+        fd = self.process.stdout.fileno()
+        buffer = b""
+        try:
+            while not (self.zmq_url and self.web_url):
+                left = deadline - time.monotonic()
+                ready = select.select([fd], [], [], max(left, 0.0))[0] if left > 0 else []
+                chunk = os.read(fd, 4096) if ready else b""
+                if not chunk:
+                    self._fail("timeout" if not ready else "it exited")
+                buffer += chunk
+                *lines, buffer = buffer.split(b"\n")
+                for raw in lines:
+                    line = raw.decode("utf-8", "replace").strip()
+                    if line.startswith("zmq_url="):
+                        self.zmq_url = line.split("=", 1)[1]
+                    elif line.startswith("web_url="):
+                        self.web_url = line.split("=", 1)[1]
+        finally:
+            self.process.stdout.close()  # nothing more is read from it: the child knows
         atexit.register(self.close)
+
+    def _fail(self, why: str) -> NoReturn:
+        self._errors.seek(0)
+        err = self._errors.read()[-2000:].decode("utf-8", "replace").strip()
+        self.close()
+        raise ViewerError(
+            f"the meshcat server did not start ({err[-200:] or why}); check that meshcat and "
+            "pyzmq are installed"
+        )
 
     @property
     def port(self) -> int:
@@ -66,11 +95,22 @@ class LoopbackServer:
         m = re.search(r":(\d+)/", self.web_url)
         return int(m.group(1)) if m else 0
 
-    def visualizer(self) -> Any:
-        """A ``meshcat.Visualizer`` connected to this server."""
-        import meshcat
+    def visualizer(self, timeout: float = 10.0) -> Any:
+        """A ``meshcat.Visualizer`` connected to this server.
 
-        return meshcat.Visualizer(zmq_url=self.zmq_url)
+        Its socket gives up after ``timeout`` s without an answer (``zmq.Again``), so a dead
+        or stuck server cannot freeze the caller.
+        """
+        import meshcat
+        import zmq
+
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL on stdout
+            vis = meshcat.Visualizer(zmq_url=self.zmq_url)
+        socket = vis.window.zmq_socket
+        socket.setsockopt(zmq.RCVTIMEO, int(timeout * 1000))
+        socket.setsockopt(zmq.SNDTIMEO, int(timeout * 1000))
+        socket.setsockopt(zmq.LINGER, 0)
+        return vis
 
     def close(self) -> None:
         """Stop the server (SIGTERM, then SIGKILL after 3 s) and reap it."""
@@ -82,9 +122,9 @@ class LoopbackServer:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout=3)
-        for stream in (proc.stdout, proc.stderr):
-            if stream is not None:
-                stream.close()
+        if proc.stdout is not None:
+            proc.stdout.close()
+        self._errors.close()
 
     def __enter__(self) -> LoopbackServer:
         return self
@@ -103,17 +143,79 @@ def handle_termination() -> None:
     signal.signal(signal.SIGTERM, raise_interrupt)
 
 
+def parent_gone(parent: int) -> bool:
+    """True when process ``parent`` has exited, even if nobody has reaped it yet.
+
+    ``os.kill(pid, 0)`` succeeds on a zombie; but a process whose parent exits is
+    re-parented at once, so ``os.getppid()`` changes. Both are checked, and the parent's
+    state in ``/proc`` (``Z`` zombie, ``X`` dead).
+    """
+    if os.getppid() != parent:
+        return True
+    try:
+        os.kill(parent, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        pass
+    try:
+        with open(f"/proc/{parent}/stat", "rb") as f:
+            stat = f.read()
+    except OSError:
+        return False
+    state = stat[stat.rfind(b")") + 2 : stat.rfind(b")") + 3]
+    return state in (b"Z", b"X")
+
+
+def allowed_hosts(port: int) -> set[str]:
+    """The ``Host`` values the server answers: ``127.0.0.1:PORT`` and ``localhost:PORT``.
+
+    Any other name (``evil.example:PORT`` resolved to 127.0.0.1 by DNS rebinding) gets 403.
+    """
+    return {f"{LOOPBACK}:{port}", f"localhost:{port}"}
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Run meshcat's server bound to 127.0.0.1; exit when the parent PID is gone."""
+    """Run meshcat's server bound to 127.0.0.1; exit when the parent process is gone.
+
+    HTTP requests and websocket handshakes whose ``Host`` (and, for websockets, ``Origin``)
+    is not in :func:`allowed_hosts` get 403 and nothing of the scene.
+    """
     import tornado.ioloop
+    import tornado.web
     from meshcat.servers import zmqserver
 
     args = sys.argv[1:] if argv is None else argv
     parent = int(args[0]) if args else os.getppid()
+    hosts: set[str] = set()  # filled once the port is known, before anything is served
+
+    def check_host(handler: tornado.web.RequestHandler) -> None:
+        if handler.request.host.lower() not in hosts:
+            raise tornado.web.HTTPError(403)
+
+    class GuardedStatic(zmqserver.StaticFileHandlerNoCache):
+        def prepare(self) -> None:
+            check_host(self)
+
+    class GuardedWebSocket(zmqserver.WebSocketHandler):
+        def prepare(self) -> None:
+            check_host(self)
+
+        def check_origin(self, origin: str) -> bool:
+            return urllib.parse.urlsplit(origin).netloc.lower() in hosts
 
     class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
         def make_app(self) -> Any:
-            app = super().make_app()
+            app: Any = tornado.web.Application(
+                [
+                    (
+                        r"/static/(.*)",
+                        GuardedStatic,
+                        {"path": zmqserver.VIEWER_ROOT, "default_filename": zmqserver.VIEWER_HTML},
+                    ),
+                    (r"/", GuardedWebSocket, {"bridge": self}),
+                ]
+            )
             listen = app.listen
 
             def listen_loopback(port: int, **kwargs: Any) -> Any:
@@ -124,13 +226,16 @@ def main(argv: list[str] | None = None) -> None:
             return app
 
     bridge = LoopbackBridge(host=LOOPBACK)
+    hosts.update(allowed_hosts(bridge.fileserver_port))
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)  # the parent reads nothing more: meshcat's per-connection prints
+    os.dup2(devnull, 2)  # go nowhere rather than into a pipe that fills up
+    os.close(devnull)
 
     def watchdog() -> None:
-        try:
-            os.kill(parent, 0)
-        except OSError:
+        if parent_gone(parent):
             tornado.ioloop.IOLoop.current().stop()
 
     tornado.ioloop.PeriodicCallback(watchdog, 500).start()
