@@ -5,13 +5,21 @@ paper's figures and plant.urdf; a run that diverges still writes them and exits 
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
+import signal
 import subprocess
 import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+
+from constrained_control.outputs import load_run
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "robots" / "two_link" / "paper.toml"
@@ -180,3 +188,222 @@ def test_simulate_bad_spec_value_exits_2_naming_it(tmp_path: Path) -> None:
     assert "epsilon" in lines[0]
     assert "[controller.robust]" in lines[0]
     assert not out.exists()
+
+
+# ------------------------------------------------- the output folder: checked, locked, whole
+
+
+def simulate_popen(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "constrained_control.cli", "simulate", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
+
+
+#: A run that would take minutes to simulate: a refusal that returns at all came before it.
+LONG = ("--duration", "2000", "--quiet")
+
+
+def assert_refused(res: subprocess.CompletedProcess[str], words: str) -> str:
+    """Exit 2, exactly one stderr line, an error naming ``words``, and no run started."""
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert words in lines[0], lines[0]
+    assert "simulating" not in res.stderr and res.stdout == ""
+    return lines[0]
+
+
+def test_out_that_is_a_file_is_refused_before_simulating(tmp_path: Path) -> None:
+    target = tmp_path / "afile"
+    target.write_text("keep me")
+    res = simulate(str(PAPER), "--out", str(target), *LONG, timeout=60)
+    assert_refused(res, "is a file, not a folder")
+    assert target.read_text() == "keep me"
+    res = simulate(str(PAPER), "--out", str(target / "run"), *LONG, timeout=60)
+    assert_refused(res, "is a file, not a folder")
+
+
+def test_out_with_a_too_long_name_is_refused_and_echoed_bounded(tmp_path: Path) -> None:
+    name = "n" * 5000
+    res = simulate(str(PAPER), "--out", str(tmp_path / name), *LONG, timeout=60)
+    line = assert_refused(res, "the file system allows 255 per name")
+    assert name not in line and len(line) < 450, len(line)  # the echo is about 200 characters
+
+
+def test_read_only_out_is_refused_before_simulating(tmp_path: Path) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    if os.geteuid() == 0:  # root writes anywhere a mode allows: make the folder immutable
+        made = subprocess.run(["chattr", "+i", str(ro)], capture_output=True, check=False)
+        if made.returncode != 0:
+            pytest.skip(f"running as root and chattr +i failed: {made.stderr!r}")
+    else:
+        ro.chmod(0o555)
+    try:
+        res = simulate(str(PAPER), "--out", str(ro), *LONG, timeout=60)
+        assert_refused(res, "is not writable")
+        res = simulate(str(PAPER), "--out", str(ro / "run"), *LONG, timeout=60)
+        assert_refused(res, f"cannot be created: {ro} is not writable")
+    finally:
+        if os.geteuid() == 0:
+            subprocess.run(["chattr", "-i", str(ro)], check=False)
+        ro.chmod(0o755)
+    assert list(ro.iterdir()) == []
+
+
+def test_unbounded_runs_are_refused_before_they_start(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    res = simulate(str(PAPER), "--out", str(out), "--duration", "1e9", timeout=60)
+    assert_refused(res, "1e+12 ticks, a log of 128 TB")
+    spec = modified_paper(tmp_path, r"(?m)^substeps = 1$", "substeps = 10000000")
+    res = simulate(str(spec), "--out", str(out), timeout=60)
+    assert_refused(res, "4e+11 RK4 stages")
+    assert not out.exists()
+
+
+def _wait_for(predicate: Any, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.005)
+
+
+def test_second_run_into_a_folder_is_refused_first_intact(tmp_path: Path) -> None:
+    out = tmp_path / "shared"
+    first = simulate_popen(str(PAPER), "--out", str(out), "--duration", "3", "--quiet")
+    try:
+        lock = out / ".lock"
+        _wait_for(lambda: lock.exists() and lock.read_text().strip() == str(first.pid))
+        first.send_signal(signal.SIGSTOP)  # hold it mid-run, lock taken
+        second = simulate(str(PAPER), "--out", str(out), "--duration", "0.2", "--quiet")
+        line = assert_refused(second, f"another run (pid {first.pid}) is writing into it")
+        assert "give another --out" in line
+    finally:
+        first.send_signal(signal.SIGCONT)
+        _, stderr = first.communicate(timeout=120)
+    assert first.returncode == 0, stderr
+    run = load_run(out)
+    assert run.status == "ok" and run.log["t"].shape == (3000,)
+
+
+@pytest.fixture(scope="module")
+def two_tick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shortest run allowed: 2 ticks, every file written (figures of two points)."""
+    out = tmp_path_factory.mktemp("two_ticks") / "run"
+    res = simulate(str(PAPER), "--out", str(out), "--duration", "0.002", "--seed", "7", "--quiet")
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_two_tick_run_writes_everything(two_tick_run: Path) -> None:
+    run = load_run(two_tick_run)
+    assert run.status == "ok" and run.log["t"].shape == (2,)
+    assert run.metrics["warnings"] == []
+    figs = sorted(n for n in run.files if n.startswith("fig"))
+    assert len(figs) == 5 and "replay.html" in run.files and "plant.urdf" in run.files
+
+
+def _kill_while_writing(base: Path, out: Path, sig: int, delay: float) -> tuple[int, str]:
+    """Copy ``base`` to ``out``, start a new run into it, send ``sig`` ``delay`` s after its
+    staging folder appears; return the exit code and stderr."""
+    shutil.copytree(base, out)
+    (out / "fig9_stale.png").write_bytes(b"an earlier version's figure")
+    proc = simulate_popen(str(PAPER), "--out", str(out), "--duration", "0.3", "--quiet")
+    try:
+        _wait_for(lambda: any(p.name.startswith(".staging-") for p in out.iterdir()))
+        time.sleep(delay)
+        proc.send_signal(sig)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "Traceback" not in stderr, stderr
+    return proc.returncode, stderr
+
+
+def test_signals_while_writing_leave_one_complete_run_with_its_true_status(
+    two_tick_run: Path, tmp_path: Path
+) -> None:
+    """SIGKILL and SIGTERM at seeded moments while the outputs are written: the folder holds
+    the previous complete run or the new complete one (load_run), and the status is true."""
+    rng = np.random.default_rng(10)
+    # writing takes 0.75-1.1 s here (measured from the staging folder to metrics.json)
+    trials = [(signal.SIGKILL, d) for d in rng.uniform(0.0, 0.5, 2)]
+    trials += [(signal.SIGTERM, d) for d in rng.uniform(0.0, 0.5, 2)]
+    base_metrics = load_run(two_tick_run).metrics
+    outs = [tmp_path / f"trial{i}" for i in range(len(trials))]
+    with ThreadPoolExecutor(max_workers=2) as pool:  # two at a time: the test's wall time
+        results = list(
+            pool.map(lambda i: _kill_while_writing(two_tick_run, outs[i], *trials[i]), range(4))
+        )
+    outcomes = []
+    for (sig, _), out, (code, stderr) in zip(trials, outs, results, strict=True):
+        run = load_run(out)
+        previous = run.metrics == base_metrics
+        if previous:  # killed before the switch-over: the earlier run, untouched
+            assert sig == signal.SIGKILL and code == -signal.SIGKILL
+            assert (out / "fig9_stale.png").exists()
+        else:  # the new run, complete, stale figures gone
+            assert run.log["t"].shape == (300,)
+            assert not (out / "fig9_stale.png").exists()
+            if code == 130:
+                assert sig == signal.SIGTERM
+                assert run.status == "interrupted", run.metrics
+                assert "SIGTERM received while writing the outputs" in run.metrics["reason"]
+                assert error_lines(stderr)[-1].startswith("error: interrupted: SIGTERM")
+            else:  # the signal came after the commit (SIGTERM while Python shuts down: -15)
+                assert run.status == "ok", (code, run.metrics)
+                assert code in (0, -sig), code
+        outcomes.append((sig, code, run.status, previous))
+    # the signals did land while writing: a killed writer, an interrupted one
+    assert any(s == signal.SIGKILL and c == -9 for s, c, _, _ in outcomes), outcomes
+    assert any(s == signal.SIGTERM and st == "interrupted" for s, _, st, _ in outcomes), outcomes
+
+
+def replay(folder: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "constrained_control.cli", "replay", str(folder), "--seconds", "0"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=60,
+        check=False,
+    )
+
+
+def test_replay_of_a_damaged_folder_is_one_line(two_tick_run: Path, tmp_path: Path) -> None:
+    out = tmp_path / "damaged"
+    shutil.copytree(two_tick_run, out)
+    res = replay(out)
+    assert res.returncode == 0 and "replay viewer: http://127.0.0.1:" in res.stderr, res.stderr
+    data = (out / "log.npz").read_bytes()
+    (out / "log.npz").write_bytes(data[:100])
+    res = replay(out)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"error: {out}: log.npz is 100 bytes but metrics.json lists {len(data)} (truncated or "
+        "replaced); rerun simulate"
+    ]
+
+
+def test_huge_force_is_written_with_warnings_not_a_crash(tmp_path: Path) -> None:
+    spec = modified_paper(tmp_path, r"(?m)^force = 10\.0", "force = 1e300")
+    out = tmp_path / "out"
+    res = simulate(str(spec), "--out", str(out), "--duration", "0.2", "--quiet")
+    assert res.returncode == 2, res.stderr  # the run diverges at once: |tau| ~ 1e300
+    assert "diverged" in error_lines(res.stderr)[-1]
+    run = load_run(out)
+    assert run.status == "diverged"
+    assert {"replay.html", "plant.urdf", "log.npz"} <= set(run.files)
+    assert len([n for n in run.files if n.startswith("fig")]) == 5
+    assert any("non-finite values written as null" in w for w in run.metrics["warnings"])
+
+    def refuse(name: str) -> None:
+        raise AssertionError(name)
+
+    json.loads((out / "metrics.json").read_text(), parse_constant=refuse)

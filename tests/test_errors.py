@@ -491,3 +491,15 @@ def test_api_forward_wrong_q_length(paper_dynamics) -> None:
         dyn.forward(np.zeros(3), np.zeros(2), np.zeros(2))
     assert type(info.value) is StateError
     check_message(info.value, "q has 3 entries", "nq = 2")
+
+
+def test_bounded_repr_keeps_both_ends_and_says_the_length() -> None:
+    from constrained_control.errors import bounded_repr
+
+    assert bounded_repr("short") == "'short'"
+    value = "/very/" + "x" * 5000 + "/name.toml"
+    text = bounded_repr(value)
+    assert len(text) <= 230
+    assert text.startswith("'/very/xxx") and text.endswith(
+        f"name.toml' ({len(value) + 2} characters)"
+    )

@@ -7,16 +7,23 @@ stderr (``error: ...``) and exit code 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from . import __version__
 from .errors import (
     ConstrainedControlError,
+    OutputError,
     RunFailed,
+    _clip,
+    bounded_repr,
 )
 
 
@@ -34,112 +41,212 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Signals:
+    """SIGINT and SIGTERM, recorded: while armed, the first one raises KeyboardInterrupt (so
+    the run stops at its tick and keeps what it computed); every later one, and every one
+    while the outputs are written, is only recorded (so the files are finished, with the
+    true status)."""
+
+    def __init__(self) -> None:
+        self.received: list[tuple[str, float]] = []
+        self.armed = True
+        self._disarmed_at = 0.0
+
+    def install(self) -> None:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        self.received.append((signal.Signals(signum).name, time.monotonic()))
+        if self.armed:
+            self.armed = False
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    def disarm(self) -> None:
+        """From now on, signals are only recorded (the first call marks the run's end)."""
+        self.armed = False
+        if not self._disarmed_at:
+            self._disarmed_at = time.monotonic()
+
+    def first_name(self) -> str:
+        return self.received[0][0] if self.received else "a signal"
+
+    def while_writing(self) -> str | None:
+        """The first signal received since :meth:`disarm`, described, or None."""
+        for name, at in self.received:
+            if at >= self._disarmed_at:
+                return (
+                    f"{name} received while writing the outputs, "
+                    f"{at - self._disarmed_at:.2f} s after the run ended"
+                )
+        return None
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import warnings
 
+    from .outputs import RunDirectory, check_out_dir, check_run_budget
+
+    if args.out:
+        out_dir = Path(args.out)
+    else:
+        from .experiment import default_out_dir
+
+        out_dir = default_out_dir(args.spec)
+    check_out_dir(out_dir)  # a file, a link, a read-only folder, a bad name: refused now
+    if args.live and not args.speed > 0:
+        raise ConstrainedControlError(
+            f"--speed must be > 0 (got {bounded_repr(args.speed)}); try 1 or 2"
+        )
+    signals = _Signals()
+    signals.install()
     from .control.controller import ChatteringWarning
-    from .experiment import default_out_dir, load_experiment
+    from .experiment import load_experiment
     from .outputs import write_run
 
     exp = load_experiment(
         args.spec, controller=args.controller, duration=args.duration, seed=args.seed
     )
-    out_dir = Path(args.out) if args.out else default_out_dir(args.spec)
     robot = exp.scenario.robot
-    part = exp.scenario.dynamics.partition
+    dyn = exp.scenario.dynamics
+    part = dyn.partition
     assert part is not None
-    print(
-        f"simulating {args.spec}: {robot.name}, controller {exp.description['controller']}, "
-        f"{exp.settings.duration:g} s at {exp.settings.rate:g} Hz -> {out_dir}",
-        file=sys.stderr,
+    st = exp.settings
+    budget = check_run_budget(
+        st.duration,
+        st.rate,
+        substeps=st.substeps,
+        integrator=st.integrator,
+        nv=robot.nv,
+        p=dyn.n - dyn.m,
+        m=dyn.m,
     )
-    from .viz.server import handle_termination
-
-    handle_termination()  # SIGTERM ends a run like Ctrl-C: what was computed is written
-    server = None
-    on_tick = None
-    scene = exp.scene()
-    if args.live:
-        from .viz.live import LiveView
-        from .viz.server import LoopbackServer
-
-        if not args.speed > 0:
-            raise ConstrainedControlError(f"--speed must be > 0 (got {args.speed}); try 1 or 2")
-        server = LoopbackServer()
-        print(f"live viewer: {server.web_url}", file=sys.stderr, flush=True)
+    shown = _clip(str(out_dir))
+    with RunDirectory.open(out_dir, needed_bytes=budget.disk_bytes) as rundir:
+        print(
+            f"simulating {_clip(args.spec)}: {robot.name}, controller "
+            f"{exp.description['controller']}, {exp.settings.duration:g} s at "
+            f"{exp.settings.rate:g} Hz -> {shown}",
+            file=sys.stderr,
+        )
+        server = None
+        on_tick = None
+        scene = exp.scene()
         try:
-            vis = server.visualizer()
-            scene.draw(vis)
-            on_tick = LiveView(scene, vis, speed=args.speed)
-        except BaseException:
-            server.close()
-            raise
-    try:
-        bar = _progress_bar(exp.settings.steps, enabled=not (args.quiet or args.live))
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", ChatteringWarning)
-            result = exp.run(progress=bar, on_tick=on_tick)
-        bar(None, None)
+            if args.live:
+                from .viz.live import LiveView
+                from .viz.server import LoopbackServer
+
+                server = LoopbackServer()
+                print(f"live viewer: {server.web_url}", file=sys.stderr, flush=True)
+                vis = server.visualizer()
+                scene.draw(vis)
+                on_tick = LiveView(scene, vis, speed=args.speed)
+            shown_bar = _progress_bar(exp.settings.steps, enabled=not (args.quiet or args.live))
+
+            def bar(k: int | None, n: int | None) -> None:
+                if k is not None and n is not None and k >= n:
+                    signals.disarm()  # the loop is over: a signal now must not lose its result
+                shown_bar(k, n)
+
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ChatteringWarning)
+                try:
+                    result = exp.run(progress=bar, on_tick=on_tick)
+                except KeyboardInterrupt:
+                    raise KeyboardInterrupt(
+                        f"{signals.first_name()} before the first tick; nothing was written"
+                    ) from None
+                signals.disarm()
+            bar(None, None)
+        finally:
+            if server is not None:
+                server.close()
+        signals.disarm()
+        if result.status == "interrupted":
+            result = dataclasses.replace(result, reason=f"{signals.first_name()}: {result.reason}")
         for w in caught:
             if issubclass(w.category, ChatteringWarning):
                 print(f"warning: {w.message}", file=sys.stderr)
-        metrics = write_run(
-            out_dir,
-            result,
-            joint_names=robot.joint_names,
-            position_names=part.position_names,
-            plant_urdf=exp.plant_urdf,
-            description=exp.description,
-            title=exp.scenario.spec.name if exp.scenario.spec and exp.scenario.spec.name else "",
-        )
+        if on_tick is not None and on_tick.failure:
+            print(f"warning: {on_tick.failure}", file=sys.stderr)
         from .viz.replay import write_replay_html
 
-        write_replay_html(out_dir / "replay.html", scene, result.log)
-    finally:
-        if server is not None:
-            server.close()
+        def replay(path: Path) -> list[str]:
+            notes: list[str] = []
+            write_replay_html(path, scene, result.log, notes=notes)
+            return notes
+
+        spec = exp.scenario.spec
+        title = spec.name if spec is not None and spec.name else ""
+        try:
+            metrics = write_run(
+                rundir,
+                result,
+                joint_names=robot.joint_names,
+                position_names=part.position_names,
+                plant_urdf=exp.plant_urdf,
+                description=exp.description,
+                title=title,
+                extra_files={"replay.html": replay},
+                interrupted=signals.while_writing,
+            )
+        except OutputError as exc:
+            if exc.metrics:
+                print(_metrics_table(exc.metrics))
+            raise
     print(_metrics_table(metrics))
-    print(f"wrote {out_dir}/: metrics.json, log.npz, plant.urdf, replay.html, fig*.png")
-    if not result.ok:
-        code = 130 if result.status == "interrupted" else 2
-        if code == 130:
-            print(f"error: {result.reason}; results so far are in {out_dir}/", file=sys.stderr)
-            return code
+    for w in metrics["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    names = ", ".join(_short_names(metrics["files"]))
+    print(f"wrote {shown}/: metrics.json, {names}")
+    if metrics["status"] == "interrupted":  # a signal after the commit changes nothing
+        print(
+            f"error: {metrics['status']}: {metrics['reason']}; what was computed is in {shown}/",
+            file=sys.stderr,
+        )
+        return 130
+    if metrics["status"] != "ok":
         raise RunFailed(
-            f"run {result.status}: {result.reason} (everything up to then is in {out_dir}/)"
+            f"run {metrics['status']}: {metrics['reason']} (everything up to then is in {shown}/)"
         )
     return 0
 
 
+def _short_names(files: dict[str, Any]) -> list[str]:
+    """The run's file names, the figures folded into ``fig*.png``."""
+    names = [n for n in files if not n.startswith("fig")]
+    return names + (["fig*.png"] if len(names) < len(files) else [])
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
-    import json
     import time
 
-    import numpy as np
+    from .outputs import load_run
 
+    run = load_run(args.dir)  # a damaged folder is refused before the heavy imports
     from .experiment import load_experiment
-    from .viz.replay import build_animation
+    from .viz.replay import build_animation, replay_fps
     from .viz.server import LoopbackServer, handle_termination
 
-    run = Path(args.dir)
-    try:
-        metrics = json.loads((run / "metrics.json").read_text())
-        log = dict(np.load(run / "log.npz"))
-    except (OSError, ValueError) as exc:
-        raise RunFailed(
-            f"{run}: not a finished run ({exc}); give a folder written by 'simulate'"
-        ) from exc
-    spec = metrics.get("run", {}).get("spec")
+    spec = run.metrics.get("run", {}).get("spec")
     if not spec or not Path(spec).is_file():
-        raise RunFailed(f"{run}: its spec {spec!r} is gone; it is needed to draw the scene")
-    exp = load_experiment(spec, duration=float(log["t"][-1]) if log["t"].size else None)
+        raise RunFailed(
+            f"{_clip(str(args.dir))}: its spec {bounded_repr(spec)} is gone; it is needed to "
+            "draw the scene"
+        )
+    log = run.log
+    t = log["t"]
+    duration = float(t[-1] + (t[1] - t[0])) if t.size >= 2 else None  # the span simulated
+    exp = load_experiment(spec, duration=duration)
     scene = exp.scene()
     handle_termination()
     with LoopbackServer() as server:
         print(f"replay viewer: {server.web_url}", file=sys.stderr, flush=True)
         vis = server.visualizer()
         scene.draw(vis)
-        vis.set_animation(build_animation(scene, vis, log), play=True, repetitions=1)
+        anim = build_animation(scene, vis, log, replay_fps(log["t"]))
+        vis.set_animation(anim, play=True, repetitions=1)
         try:
             if args.seconds is not None:
                 time.sleep(args.seconds)
@@ -245,11 +352,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except ConstrainedControlError as exc:
-        message = " ".join(str(exc).split())  # one line, whatever the message holds
+        # one line, whatever the message holds, and no echoed input longer than ~200 characters
+        message = " ".join(_clip(word) for word in str(exc).split())
         print(f"error: {message}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        detail = " ".join(str(exc).split())
+        print(f"error: interrupted{f' ({detail})' if detail else ''}", file=sys.stderr)
         return 130
 
 

@@ -264,3 +264,84 @@ class ViewerError(ConstrainedControlError):
 
 class RunFailed(ConstrainedControlError):
     """A simulation stopped early (diverged, left the manifold ...); its results are written."""
+
+
+def _clip(text: str, limit: int = 200) -> str:
+    """``text`` shortened to about ``limit`` characters: its start and end around ``...``."""
+    if len(text) <= limit:
+        return text
+    tail = max(limit // 4, 1)
+    head = max(limit - tail - 30, 1)
+    return f"{text[:head]}...{text[-tail:]} ({len(text)} characters)"
+
+
+def bounded_repr(value: object, limit: int = 200) -> str:
+    """``repr(value)``, shortened to about ``limit`` characters for an error message.
+
+    A longer repr keeps its start and its end (a path's file name is at its end) around
+    ``...`` and says how long it was, so an echoed input can never flood a terminal.
+    """
+    return _clip(repr(value), limit)
+
+
+class RunSizeError(InvalidSimulation):
+    """A run too short to report, or whose work or log would exceed the bounds.
+
+    Raised before the run starts (:func:`~constrained_control.outputs.check_run_budget`).
+
+    Attributes:
+        quantity: What is too large (``"ticks"``, ``"rk_stages"``, ``"log_bytes"``).
+        value: Its value for this run.
+        limit: The bound.
+    """
+
+    def __init__(self, quantity: str, value: float, limit: float, problem: str) -> None:
+        self.quantity = quantity
+        self.value = value
+        self.limit = limit
+        super().__init__(problem)
+
+
+class OutputError(ConstrainedControlError):
+    """An output folder that cannot take a run, or a run's files that could not be written.
+
+    Attributes:
+        path: The folder.
+        problem: What is wrong and how to fix it.
+        metrics: The run's metrics when the run was computed but its files could not be
+            written (so the numbers are not lost), else None.
+    """
+
+    def __init__(self, path: str, problem: str, metrics: dict[str, object] | None = None) -> None:
+        self.path = path
+        self.problem = problem
+        self.metrics = metrics
+        super().__init__(f"{_clip(str(path))}: {problem}")
+
+
+class OutputLocked(OutputError):
+    """Another process holds the output folder's lock (a run is writing into it).
+
+    Attributes:
+        pid: The process id recorded by the lock's holder (None when unknown).
+    """
+
+    def __init__(self, path: str, pid: int | None, problem: str) -> None:
+        self.pid = pid
+        super().__init__(path, problem)
+
+
+class DamagedRun(ConstrainedControlError):
+    """A run folder that is not a complete, intact run (:func:`~.outputs.load_run`).
+
+    Attributes:
+        path: The folder.
+        problem: What is missing or corrupt.
+        name: The file concerned (``"metrics.json"``, ``"log.npz"`` ...), or None.
+    """
+
+    def __init__(self, path: str, problem: str, name: str | None = None) -> None:
+        self.path = path
+        self.problem = problem
+        self.name = name
+        super().__init__(f"{_clip(str(path))}: {problem}")

@@ -18,6 +18,7 @@ from .control.controller import ComputedTorqueController, MnifController
 from .control.gains import RiccatiGains, gains_from_paper, solve_riccati
 from .control.robust import BoundaryLayer, RobustTerm
 from .errors import ConstrainedControlError, SpecError
+from .outputs.budget import check_run_budget
 from .robot import robot_from_urdf_text
 from .scenario import Scenario, load_scenario
 from .simulation.perturb import (
@@ -269,6 +270,19 @@ def build_experiment(
     reference = build_reference(scenario)
     sim = spec.simulation
     run_duration = duration if duration is not None else sim.duration
+    try:  # bounded work and memory, before anything is sampled or allocated
+        check_run_budget(
+            run_duration,
+            spec.controller.rate,
+            substeps=sim.substeps,
+            integrator=sim.integrator,
+            nv=robot.nv,
+            p=p,
+            m=dyn.m,
+        )
+    except ConstrainedControlError as exc:
+        _add_context(exc, where, "[simulation]")
+        raise
     try:
         worst_cond = check_reference(scenario, reference, run_duration)
     except ConstrainedControlError as exc:

@@ -1,64 +1,52 @@
 """Outputs of a run: ``metrics.json``, ``log.npz``, the paper's figures, ``plant.urdf``.
 
-:func:`write_run` writes all of them into one folder, whatever the run's status: a run cut
-short (diverged, left the manifold ...) still leaves everything it computed.
+:func:`write_run` writes all of them into one folder as one transaction (:mod:`.rundir`):
+whatever the run's status — a run cut short (diverged, left the manifold, interrupted) still
+leaves everything it computed — and whatever kills the process when, the folder holds either
+the previous complete run or the new one. :func:`load_run` reads a run back and verifies it;
+:func:`check_out_dir` and :func:`check_run_budget` refuse a bad folder or an unbounded run
+before it starts.
+
+The writers (:func:`write_run`, :func:`write_log`, :func:`compute_metrics`,
+:func:`write_figures`) need matplotlib and the simulation; they are imported on first use, so
+checking a folder or reading a run back stays light.
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+from .budget import RunBudget, check_run_budget
+from .rundir import RunDirectory, RunRecord, check_out_dir, load_run
 
-from ..simulation.simulate import SimulationResult
-from .metrics import compute_metrics
-from .plots import write_figures
+if TYPE_CHECKING:
+    from .metrics import compute_metrics
+    from .plots import write_figures
+    from .writer import write_log, write_run
 
-__all__ = ["compute_metrics", "write_figures", "write_log", "write_run"]
+_LAZY = {
+    "compute_metrics": ".metrics",
+    "write_figures": ".plots",
+    "write_log": ".writer",
+    "write_run": ".writer",
+}
+
+__all__ = [
+    "RunBudget",
+    "RunDirectory",
+    "RunRecord",
+    "check_out_dir",
+    "check_run_budget",
+    "compute_metrics",
+    "load_run",
+    "write_figures",
+    "write_log",
+    "write_run",
+]
 
 
-def write_log(path: Path, log: dict[str, np.ndarray], **meta: Any) -> Path:
-    """Write the log arrays (and JSON-encoded metadata under ``meta``) to ``path`` (.npz)."""
-    arrays: dict[str, Any] = dict(log)
-    arrays["meta"] = np.array(json.dumps(meta, default=str))
-    np.savez_compressed(path, **arrays)
-    return path
-
-
-def write_run(
-    out_dir: str | Path,
-    result: SimulationResult,
-    *,
-    joint_names: list[str],
-    position_names: list[str],
-    plant_urdf: str | None = None,
-    description: dict[str, Any] | None = None,
-    title: str = "",
-    figures: bool = True,
-) -> dict[str, Any]:
-    """Write ``metrics.json``, ``log.npz``, figures and ``plant.urdf`` into ``out_dir``.
-
-    Returns:
-        The metrics dict (also written).
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if plant_urdf is not None:
-        (out / "plant.urdf").write_text(plant_urdf, encoding="utf-8")
-    metrics = compute_metrics(result, joint_names)
-    metrics["run"] = description or {}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str) + "\n")
-    write_log(
-        out / "log.npz",
-        result.log,
-        joint_names=joint_names,
-        position_names=position_names,
-        status=result.status,
-        reason=result.reason,
-        **(description or {}),
-    )
-    if figures and result.log["t"].size > 1:
-        write_figures(out, result.log, joint_names, position_names, title)
-    return metrics
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -31,6 +31,11 @@ def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[st
     ``lyapunov_initial``/``lyapunov_final`` [J], ``chattering_time`` [s or null], ``steps``,
     ``sim_time_s``, ``wall_time_s``, ``realtime_factor`` (simulated s per wall s).
     """
+    with np.errstate(all="ignore"):  # a run that blew up gives inf, reported as such
+        return _compute(result, joint_names)
+
+
+def _compute(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]:
     log = result.log
     n = int(log["t"].size)
     out: dict[str, Any] = {"status": result.status, "reason": result.reason, "steps": n}
@@ -70,3 +75,30 @@ def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[st
         projections=int(result.extra.get("projections", 0)),
     )
     return out
+
+
+def json_safe(value: Any, path: str = "", found: list[str] | None = None) -> Any:
+    """``value`` with numpy scalars made Python numbers and non-finite floats made None
+    (JSON has no inf or NaN); the dotted keys of the non-finite ones go into ``found``."""
+    if isinstance(value, dict):
+        return {
+            str(k): json_safe(v, f"{path}.{k}" if path else str(k), found) for k, v in value.items()
+        }
+    if isinstance(value, list | tuple):
+        return [json_safe(v, f"{path}[{i}]", found) for i, v in enumerate(value)]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist(), path, found)
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        x = float(value)
+        if math.isfinite(x):
+            return x
+        if found is not None:
+            found.append(path)
+        return None
+    if value is None or isinstance(value, str):
+        return value
+    return str(value)
