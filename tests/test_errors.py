@@ -545,3 +545,15 @@ def test_unknown_name_of_10_mb_is_bounded(two_link) -> None:
     msg = check_message(info.value, "valid frames", "tip", "(10000000 characters)")
     assert len(msg) < 600
     assert info.value.name == name  # the data is kept whole, only the message is bounded
+
+
+def test_bounded_repr_keeps_both_ends_and_says_the_length() -> None:
+    from constrained_control.errors import bounded_repr
+
+    assert bounded_repr("short") == "'short'"
+    value = "/very/" + "x" * 5000 + "/name.toml"
+    text = bounded_repr(value)
+    assert len(text) <= 230
+    assert text.startswith("'/very/xxx") and text.endswith(
+        f"name.toml' ({len(value) + 2} characters)"
+    )
