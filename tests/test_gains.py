@@ -33,7 +33,8 @@ def admissible_weights(
     """Random (Q, R) with an exact T11 = αI solution; also α, T12 and K used to build them.
 
     α, R ≻ 0, Q22 ≻ 0 and K ≻ 0 are drawn, T12 = R^½ Q22^½ (scipy's sqrtm, independent of the
-    solver's eigh), Q11 = α² R⁻¹, Q12 = α R⁻¹ T12 − K; K is shrunk until Q ≻ 0.
+    solver), Q11 = α² R⁻¹, Q12 = α R⁻¹ T12 − K (not symmetric: R and Q22 do not commute); K is
+    shrunk until Q ≻ 0. The solution of (46) is unique, so the solver must return T12 and K.
     """
     while True:
         alpha = float(rng.uniform(0.5, 3.0))
@@ -87,6 +88,173 @@ def test_scalar_closed_form() -> None:
         assert g.K[0, 0] == pytest.approx(alpha * math.sqrt(q22 / R) - q12, rel=1e-14)
         assert g.Rinv[0, 0] == pytest.approx(1.0 / R, rel=1e-14)
         assert g.residual() <= 1e-14
+
+
+def geometric_mean_rinv(R: np.ndarray, Q22: np.ndarray) -> np.ndarray:
+    """S = R⁻¹ # Q22 by scipy's sqrtm (independent of the solver's eigh)."""
+    Rh = np.real(scipy.linalg.sqrtm(R))
+    Rmh = np.linalg.inv(Rh)
+    return np.real(Rmh @ scipy.linalg.sqrtm(Rh @ Q22 @ Rh) @ Rmh)
+
+
+def assert_solves_46(g: RiccatiGains, Q: np.ndarray, R: np.ndarray, bound: float) -> None:
+    """The blocks of (46) against the inputs (numpy's inverse of R), K symmetric ≻ 0."""
+    p = R.shape[0]
+    Rinv = np.linalg.inv(R)
+    scale = max(1.0, float(np.linalg.norm(Q)))
+    assert g.residual() <= bound
+    assert np.linalg.norm(g.T11.T @ Rinv @ g.T11 - Q[:p, :p]) <= bound * scale
+    assert np.linalg.norm(g.T12.T @ Rinv @ g.T12 - Q[p:, p:]) <= bound * scale
+    assert np.linalg.norm(g.T11.T @ Rinv @ g.T12 - Q[:p, p:] - g.K) <= bound * scale
+    np.testing.assert_array_equal(g.K, g.K.T)
+    assert np.linalg.eigvalsh(g.K)[0] > 0.0
+    assert np.all(np.linalg.eigvals(g.T12 / g.alpha).real > 0.0)
+
+
+def test_non_commuting_weights_solve_through_the_geometric_mean() -> None:
+    """The issue's example: refused by T12 = R^½ Q22^½, solved by T12 = R S, K = S."""
+    R = np.array([[1.0, 0.5], [0.5, 1.0]])
+    Q22 = np.diag([1.0, 4.0])
+    assert np.linalg.norm(R @ Q22 - Q22 @ R) > 1.0
+    Q = np.block([[np.linalg.inv(R), np.zeros((2, 2))], [np.zeros((2, 2)), Q22]])
+    g = solve_riccati(Q, R)
+    assert_solves_46(g, Q, R, 1e-12)
+    S = geometric_mean_rinv(R, Q22)
+    np.testing.assert_allclose(S @ R @ S, Q22, rtol=0, atol=1e-12)
+    assert g.alpha == pytest.approx(1.0, rel=1e-14)
+    np.testing.assert_allclose(g.T12, R @ S, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(g.K, S, rtol=0, atol=1e-12)
+    # the previous formula would have given a non-symmetric K = R^-½ Q22^½
+    old = np.linalg.inv(np.real(scipy.linalg.sqrtm(R))) @ np.real(scipy.linalg.sqrtm(Q22))
+    assert np.linalg.norm(old - old.T) > 0.1
+
+
+def random_symmetric_q12_weights(
+    rng: np.random.Generator, p: int
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """Seeded SPD R, Q22 (not commuting), α, Q11 = α² R⁻¹ and a symmetric Q12 small enough
+    that K = α S − Q12 ≻ 0 and Q ≻ 0; also S = R⁻¹ # Q22 (sqrtm)."""
+    while True:
+        alpha = float(rng.uniform(0.5, 3.0))
+        R = random_spd(rng, p, 0.5)
+        Q22 = random_spd(rng, p, 2.0)
+        S = geometric_mean_rinv(R, Q22)
+        Q12 = rng.standard_normal((p, p))
+        Q12 = 0.5 * (Q12 + Q12.T)
+        Q12 *= rng.uniform(0.05, 0.9) * alpha * np.linalg.eigvalsh(S)[0] / np.linalg.norm(Q12, 2)
+        Q = np.block([[alpha**2 * np.linalg.inv(R), Q12], [Q12.T, Q22]])
+        Q = 0.5 * (Q + Q.T)
+        if np.linalg.eigvalsh(Q)[0] > 1e-3:
+            return Q, R, alpha, S
+
+
+@pytest.mark.parametrize("p", [2, 3, 6])
+def test_random_weights_with_symmetric_q12(p: int) -> None:
+    rng = np.random.default_rng(200 + p)
+    for _ in range(20):
+        Q, R, alpha, S = random_symmetric_q12_weights(rng, p)
+        assert np.linalg.norm(R @ Q[p:, p:] - Q[p:, p:] @ R) > 1e-3  # not commuting
+        g = solve_riccati(Q, R)
+        assert_solves_46(g, Q, R, 1e-12)
+        scale = float(np.linalg.norm(S))
+        np.testing.assert_allclose(g.T12, R @ S, rtol=0, atol=1e-11 * scale * np.linalg.norm(R))
+        np.testing.assert_allclose(g.K, alpha * S - Q[:p, p:], rtol=0, atol=1e-11 * alpha * scale)
+        # K is also the stabilising solution of the LQ Riccati equation of ẋ = v with the joint
+        # weight Q (an independent route: scipy's Schur-method ARE solver)
+        K_lq = scipy.linalg.solve_continuous_are(
+            np.zeros((p, p)), np.eye(p), Q[p:, p:], Q[:p, :p], s=Q[p:, :p]
+        )
+        np.testing.assert_allclose(g.K, K_lq, rtol=0, atol=1e-9 * float(np.linalg.norm(K_lq)))
+
+
+def test_commuting_weights_give_the_previous_formula() -> None:
+    """R and Q22 with a shared eigenbasis: T12 = R S = R^½ Q22^½, K = α R^-½ Q22^½ − Q12."""
+    rng = np.random.default_rng(31)
+    for p in (1, 2, 4):
+        for _ in range(10):
+            U, _ = np.linalg.qr(rng.standard_normal((p, p)))
+            R = U @ np.diag(rng.uniform(0.05, 5.0, p)) @ U.T
+            Q22 = U @ np.diag(rng.uniform(0.5, 50.0, p)) @ U.T
+            alpha = float(rng.uniform(0.5, 2.0))
+            T12_old = np.real(scipy.linalg.sqrtm(R) @ scipy.linalg.sqrtm(Q22))
+            K_old = alpha * np.linalg.inv(R) @ T12_old
+            Q12 = 0.3 * 0.5 * (K_old + K_old.T)  # symmetric, K = 0.7 K_old ≻ 0
+            Q = np.block([[alpha**2 * np.linalg.inv(R), Q12], [Q12.T, Q22]])
+            g = solve_riccati(Q, R)
+            assert_solves_46(g, Q, R, 1e-12)
+            tol = 1e-11 * float(np.linalg.norm(T12_old))
+            np.testing.assert_allclose(g.T12, T12_old, rtol=0, atol=tol)
+            np.testing.assert_allclose(
+                g.K, K_old - Q12, rtol=0, atol=1e-11 * float(np.linalg.norm(K_old))
+            )
+
+
+def test_skew_q12_solves_and_the_solution_is_unique() -> None:
+    """Q12 with a skew part: the solution is the one (46) admits, whichever T12 built Q."""
+    R = np.array([[2.0, 0.5], [0.5, 1.0]])
+    Q22 = np.diag([1.0, 9.0])
+    Rinv = np.linalg.inv(R)
+    # T12 = R^½ Q22^½ (not R S): αR⁻¹T12 is not symmetric, Q12 carries its skew part
+    T12 = np.real(scipy.linalg.sqrtm(R) @ scipy.linalg.sqrtm(Q22))
+    A = Rinv @ T12
+    Q12 = 0.5 * (A - A.T)
+    Q = np.block([[Rinv, Q12], [Q12.T, Q22]])
+    g = solve_riccati(Q, R)
+    assert_solves_46(g, Q, R, 1e-12)
+    np.testing.assert_allclose(g.T12, T12, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(g.K, 0.5 * (A + A.T), rtol=0, atol=1e-11)
+    # a skew part below tol·‖Q‖ is roundoff: the geometric-mean solution of the symmetric part,
+    # continuous with the Riccati solver's solution just above the threshold
+    Q12s = 0.1 * np.eye(2)
+    base = np.block([[Rinv, Q12s], [Q12s, Q22]])
+    g0 = solve_riccati(base, R)
+    for eps, path in ((1e-12, "mean"), (1e-6, "are")):
+        Qe = base.copy()
+        Qe[0, 3] += eps
+        Qe[3, 0] += eps
+        ge = solve_riccati(Qe, R)
+        assert_solves_46(ge, Qe, R, 1e-12 if path == "are" else 1e-10)
+        np.testing.assert_allclose(ge.K, g0.K, rtol=0, atol=10 * eps * float(np.linalg.norm(R)))
+
+
+def test_every_admissible_weight_is_solved() -> None:
+    """Q ≻ 0, R ≻ 0, Q11 = α² R⁻¹ and any Q12 (symmetric or not): never refused."""
+    rng = np.random.default_rng(41)
+    solved = 0
+    while solved < 200:
+        p = int(rng.integers(2, 5))
+        alpha = float(rng.uniform(0.3, 3.0))
+        R = random_spd(rng, p, float(rng.uniform(0.1, 3.0)))
+        Q22 = random_spd(rng, p, float(rng.uniform(0.1, 3.0)))
+        Q12 = rng.standard_normal((p, p)) * float(rng.uniform(0.0, 2.0))
+        if rng.uniform() < 0.5:
+            Q12 = 0.5 * (Q12 + Q12.T)
+        Q = np.block([[alpha**2 * np.linalg.inv(R), Q12], [Q12.T, Q22]])
+        Q = 0.5 * (Q + Q.T)
+        if np.linalg.eigvalsh(Q)[0] <= 1e-6:
+            continue
+        assert_solves_46(solve_riccati(Q, R), Q, R, 1e-10)
+        solved += 1
+
+
+def test_gains_from_paper_round_trip_through_the_weights() -> None:
+    """Any paper gains (α, Γ, R⁻¹, K = sym(αR⁻¹Γ)): solve_riccati of their weights returns them."""
+    rng = np.random.default_rng(43)
+    done = 0
+    while done < 30:
+        p = int(rng.integers(2, 5))
+        alpha = float(rng.uniform(0.5, 2.0))
+        Rinv = random_spd(rng, p, 1.0)
+        Gamma = random_spd(rng, p, 1.0) + 0.3 * rng.standard_normal((p, p))
+        try:
+            g = gains_from_paper(alpha, Gamma, Rinv)
+        except InvalidGains:
+            continue  # (K or Q not positive definite for this draw)
+        h = solve_riccati(g.Q, g.R)
+        assert_solves_46(h, g.Q, g.R, 1e-10)
+        np.testing.assert_allclose(h.T12, Gamma, rtol=0, atol=1e-8 * float(np.linalg.norm(Gamma)))
+        np.testing.assert_allclose(h.K, g.K, rtol=0, atol=1e-8 * float(np.linalg.norm(g.K)))
+        done += 1
 
 
 def test_paper_gains() -> None:
@@ -234,25 +402,20 @@ def test_refuses_r_not_pd() -> None:
     refused("R_not_pd", gains_from_paper, 1.0, 5.0, -20.0)
 
 
-def test_refuses_non_symmetric_k() -> None:
-    """Non-commuting R and Q22 with Q12 = 0: R⁻¹ T12 = R^-½ Q22^½ is not symmetric."""
-    R = np.array([[2.0, 0.5], [0.5, 1.0]])
-    Q22 = np.diag([1.0, 9.0])
-    assert np.linalg.norm(R @ Q22 - Q22 @ R) > 1.0
-    Rinv = np.linalg.inv(R)
-    Q = np.block([[Rinv, np.zeros((2, 2))], [np.zeros((2, 2)), Q22]])
-    err = refused("K_not_symmetric", solve_riccati, Q, R)
-    assert "commute" in str(err)
-    # Giving Q12 the skew part of α R⁻¹ T12 makes it admissible.
-    T12 = np.real(scipy.linalg.sqrtm(R) @ scipy.linalg.sqrtm(Q22))
-    A = Rinv @ T12
-    Q[:2, 2:] = 0.5 * (A - A.T)
-    Q[2:, :2] = Q[:2, 2:].T
-    g = solve_riccati(Q, R)
-    assert g.residual() <= 1e-12
-    np.testing.assert_allclose(g.K, 0.5 * (A + A.T), rtol=1e-12)
-    # gains_from_paper with an explicit non-symmetric K.
+def test_refuses_non_symmetric_explicit_k() -> None:
+    """Only a K given to gains_from_paper can be non-symmetric: solve_riccati builds K."""
     refused("K_not_symmetric", gains_from_paper, 1.0, 5.0, 20.0, K=[[100.0, 1.0], [0.0, 100.0]])
+
+
+def test_refuses_k_not_spd_for_non_commuting_weights() -> None:
+    R = np.array([[1.0, 0.5], [0.5, 1.0]])
+    Q22 = np.diag([1.0, 4.0])
+    S = geometric_mean_rinv(R, Q22)
+    Q12 = 1.1 * float(np.linalg.eigvalsh(S)[-1]) * np.eye(2)  # K = S − Q12 has λmin < 0
+    Q = np.block([[np.linalg.inv(R), Q12], [Q12, Q22]])
+    err = refused("K_not_spd", solve_riccati, Q, R)
+    assert "Q12 is too large" in str(err)
+    assert np.linalg.eigvalsh(Q)[0] < 0.0  # such a Q has no solution: it is not PD either
 
 
 def test_refuses_unstable_gamma() -> None:
@@ -268,3 +431,18 @@ def test_refuses_bad_shapes_and_values() -> None:
     refused("not_finite", gains_from_paper, math.inf, 5.0, 20.0)
     refused("shape", gains_from_paper, 1.0, np.eye(2), np.eye(3))
     refused("shape", gains_from_paper, 1.0, np.eye(2), 20.0, p=3)
+
+
+def test_spec_weights_that_do_not_commute_build_gains() -> None:
+    """``[controller] Q = ..., R = ...`` in a spec reaches solve_riccati: the example solves."""
+    from constrained_control.experiment import build_gains
+    from constrained_control.spec import ControllerSpec
+
+    R = [[1.0, 0.5], [0.5, 1.0]]
+    Rinv = np.linalg.inv(R)
+    Q = np.zeros((4, 4))
+    Q[:2, :2] = 4.0 * Rinv  # α = 2
+    Q[2:, 2:] = np.diag([1.0, 4.0])
+    g = build_gains(ControllerSpec(Q=Q.tolist(), R=R), p=2)
+    assert g.alpha == pytest.approx(2.0, rel=1e-14)
+    assert_solves_46(g, Q, np.array(R), 1e-12)

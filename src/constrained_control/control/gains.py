@@ -20,8 +20,11 @@ whose blocks read :math:`T_{11}^\top R^{-1} T_{11} = Q_{11}`,
 :math:`T_{12}^\top R^{-1} T_{12} = Q_{22}` and :math:`K = T_{11}^\top R^{-1} T_{12} - Q_{12}`
 with :math:`K = K^\top \succ 0`. Only :math:`T_{11} = \alpha I` is admissible (DESIGN §4): the
 closed loop :math:`M_2^* \dot r + C_2^* r = \tau_2 + w` needs :math:`T_{11}` to commute with
-:math:`M_2^*(x_2)` and :math:`C_2^*` at every state. So a solution exists exactly when
-:math:`Q_{11} = \alpha^2 R^{-1}`.
+:math:`M_2^*(x_2)` and :math:`C_2^*` at every state. So a solution needs
+:math:`Q_{11} = \alpha^2 R^{-1}`; given that, Q ≻ 0 and R ≻ 0, one always exists, and it is
+unique (:func:`solve_riccati`): for a symmetric :math:`Q_{12}` it is
+:math:`T_{12} = R S`, :math:`K = \alpha S - Q_{12}` with the matrix geometric mean
+:math:`S = R^{-1} \# Q_{22}` (the SPD solution of :math:`S R S = Q_{22}`).
 
 Every refusal raises :class:`InvalidGains`, whose :attr:`InvalidGains.condition` is one of
 :data:`CONDITIONS`.
@@ -61,10 +64,10 @@ CONDITIONS: dict[str, str] = {
     "R_not_pd": "R (or the given R⁻¹) is not symmetric positive definite",
     "Q_not_pd": "Q (or one of its diagonal blocks) is not symmetric positive definite",
     "Q11_not_proportional_to_Rinv": "Q11 ≠ α² R⁻¹ for every α > 0 (T11 = αI is impossible)",
-    "K_not_symmetric": "K = α R⁻¹ T12 − Q12 (or the given K) is not symmetric",
-    "K_not_spd": "K is symmetric but not positive definite",
+    "K_not_symmetric": "the K given to gains_from_paper is not symmetric",
+    "K_not_spd": "K = α R⁻¹ T12 − Q12 (or the given K) is not positive definite",
     "Gamma_unstable": "−T11⁻¹ T12 = −Γ/α is not Hurwitz (the x̃2 filter is unstable)",
-    "residual": "the solved gains do not satisfy eq. (46) (ill-conditioned weights)",
+    "residual": "the solved gains do not satisfy eq. (46) or S R S = Q22 (ill-conditioned)",
     "boundary_layer": "an invalid boundary layer φ(t) (kind, rate or floor)",
     "robust_parameter": "an invalid robust-term parameter (ε ≤ 0, ρ < 0, Δt ≤ 0 ...)",
 }
@@ -104,10 +107,28 @@ def _is_pd(A: FloatArray) -> bool:
     return True
 
 
-def _sqrt_spd(A: FloatArray) -> FloatArray:
-    """Symmetric positive square root of an SPD matrix (via eigh)."""
-    w, V = np.linalg.eigh(A)
-    return _sym((V * np.sqrt(w)) @ V.T)
+def _geometric_mean_rinv(R: FloatArray, Q22: FloatArray) -> FloatArray:
+    r"""The matrix geometric mean :math:`S = R^{-1} \# Q_{22}`, the SPD solution of S R S = Q22.
+
+    With :math:`A \# B = A^{1/2} (A^{-1/2} B A^{-1/2})^{1/2} A^{1/2}` and :math:`A = R^{-1}`:
+    :math:`S = R^{-1/2} (R^{1/2} Q_{22} R^{1/2})^{1/2} R^{-1/2}`; both square roots by
+    ``scipy.linalg.eigh`` of symmetrised SPD matrices, the result symmetrised. Then
+    :math:`S R S = R^{-1/2} C^{1/2} C^{1/2} R^{-1/2} = Q_{22}` with :math:`C = R^{1/2} Q_{22}
+    R^{1/2}`. When R and Q22 commute, :math:`S = R^{-1/2} Q_{22}^{1/2}`.
+
+    Args:
+        R: ``(p, p)`` symmetric positive definite.
+        Q22: ``(p, p)`` symmetric positive definite.
+
+    Returns:
+        ``(p, p)`` S, symmetric positive definite.
+    """
+    w, V = scipy.linalg.eigh(_sym(R))
+    R_half = _sym((V * np.sqrt(w)) @ V.T)
+    R_mhalf = _sym((V / np.sqrt(w)) @ V.T)
+    wc, Vc = scipy.linalg.eigh(_sym(R_half @ Q22 @ R_half))
+    C_half = _sym((Vc * np.sqrt(np.clip(wc, 0.0, None))) @ Vc.T)
+    return _sym(R_mhalf @ C_half @ R_mhalf)
 
 
 def _spd_inverse(A: FloatArray) -> FloatArray:
@@ -355,33 +376,60 @@ def _verify_residual(gains: RiccatiGains, accounted: float) -> None:
 
 
 def solve_riccati(Q: ArrayLike, R: ArrayLike, *, tol: float = 1e-9) -> RiccatiGains:
-    r"""Johansson's explicit solution of the algebraic Riccati equation (46), T11 = αI.
+    r"""Solve the algebraic Riccati equation (46) with T11 = αI, for any admissible (Q, R).
 
-    With :math:`T_{11} = \alpha I` the blocks of (46) give
+    With :math:`T_{11} = \alpha I` the blocks of (46) read
 
     .. math::
 
-        Q_{11} = \alpha^2 R^{-1}, \qquad
-        T_{12} = R^{1/2} Q_{22}^{1/2}, \qquad
-        K = \alpha R^{-1} T_{12} - Q_{12}
+        Q_{11} = \alpha^2 R^{-1}, \qquad T_{12}^\top R^{-1} T_{12} = Q_{22}, \qquad
+        K = \alpha R^{-1} T_{12} - Q_{12} = K^\top \succ 0.
 
-    (:math:`T_{12}^\top R^{-1} T_{12} = Q_{22}` holds for any SPD R, Q22; symmetric square
-    roots). K must come out symmetric positive definite — when R and Q22 do not commute,
-    :math:`R^{-1} T_{12} = R^{-1/2} Q_{22}^{1/2}` is not symmetric and Q12 must carry its skew
-    part. Checks, in order: R ≻ 0; Q symmetric; Q11 = α² R⁻¹ with α² > 0; Q22 ≻ 0; K symmetric;
-    K ≻ 0; Q ≻ 0; −T12/α Hurwitz (always true here: T12 is a product of two SPD matrices);
-    residual of (46) ≤ 1e-10 (relative to max(1, ‖Q‖), plus what ``tol`` allowed).
+    *Symmetric* :math:`Q_{12}` (the usual case; ``Q12 = 0`` included): with the matrix geometric
+    mean :math:`S = R^{-1} \# Q_{22}`, the SPD solution of :math:`S R S = Q_{22}`,
 
-    Note: for symmetric K, :math:`Q \succ 0 \iff 2\alpha\,\mathrm{sym}(T_{12}^\top K)
-    - K R K \succ 0` (Schur complement), and that implies K ≻ 0 (Lyapunov: −T12 is Hurwitz).
-    K is tested first, so a Q12 large enough to make K indefinite is reported as ``K_not_spd``
-    (Q is then indefinite too) and one that leaves K ≻ 0 but too large as ``Q_not_pd``.
+    .. math::
+
+        T_{12} = R S, \qquad K = \alpha S - Q_{12},
+
+    so :math:`T_{12}^\top R^{-1} T_{12} = S R S = Q_{22}` and K is symmetric for any SPD R and
+    Q22, commuting or not. When R and Q22 commute, :math:`S = R^{-1/2} Q_{22}^{1/2}` and
+    :math:`T_{12} = R^{1/2} Q_{22}^{1/2}` (Johansson's formula, the previous one of this
+    function). Q12 carrying a skew part :math:`W` (what :func:`gains_from_paper` writes for a
+    non-symmetric :math:`R^{-1}\Gamma`): (46) is then the algebraic Riccati equation of the
+    first-order LQ problem :math:`\dot{\tilde x}_2 = v`, cost
+    :math:`\int [v; \tilde x_2]^\top Q\, [v; \tilde x_2]\, dt` — whose stationarity condition is
+    :math:`(K + Q_{12})^\top Q_{11}^{-1} (K + Q_{12}) = Q_{22}`, with optimal feedback
+    :math:`v = -(T_{12}/\alpha)\tilde x_2` — solved for its stabilising K by
+    ``scipy.linalg.solve_continuous_are`` (A = 0, B = I, Q22, R_LQ = Q11, S = Q12ᵀ); then
+    :math:`T_{12} = R (K + Q_{12})/\alpha`. For a symmetric Q12 both give the same K.
+
+    Existence and uniqueness: the LQ problem has a jointly positive definite weight Q and a
+    controllable plant, so its stabilising solution exists and is positive definite. Any
+    solution with K ≻ 0 and Q ≻ 0 is that one: for symmetric K,
+    :math:`Q \succ 0 \iff 2\alpha\,\mathrm{sym}(T_{12}^\top K) - K R K \succ 0` (Schur
+    complement), so :math:`T_{12}^\top K + K T_{12} \succ 0` and, with K ≻ 0, −T12 is Hurwitz
+    (Lyapunov) — the stabilising solution. Hence (Q, R) is refused only for lack of a solution:
+
+    - ``R_not_pd``: R not symmetric positive definite;
+    - ``Q_not_pd``: Q not symmetric, or Q11 or Q22 not positive definite, or Q not positive
+      definite (Q12 too large);
+    - ``Q11_not_proportional_to_Rinv``: Q11 ≠ α² R⁻¹ for every α > 0 (relative ``tol``);
+    - ``K_not_spd``: K = α S − Q12 not positive definite. Tested before Q ≻ 0, which implies
+      it, because its message points at the cause (Q12 too large); such a Q is never PD.
+    - ``Gamma_unstable``: −T12/α not Hurwitz. Kept as a guard, it cannot fail here: for the
+      geometric mean, :math:`T_{12}/\alpha = R S/\alpha` is similar to the SPD matrix
+      :math:`R^{1/2} S R^{1/2}/\alpha`, so its eigenvalues are real and positive; the
+      Riccati solver returns the stabilising solution, −T12/α Hurwitz by construction.
+    - ``residual``: S R S = Q22 or (46) off by more than 1e-10 (relative to max(1, ‖Q‖),
+      plus what ``tol`` allowed): weights too ill-conditioned for double precision.
 
     Args:
         Q: ``(2p, 2p)`` state weight ``[[Q11, Q12], [Q12ᵀ, Q22]]`` of the cost (39),
             symmetric positive definite.
         R: ``(p, p)`` torque weight of the cost (39), symmetric positive definite.
-        tol: Relative tolerance of the symmetry and proportionality tests.
+        tol: Relative tolerance of the symmetry and proportionality tests; a skew part of
+            Q12 with ‖W‖_F ≤ tol ‖Q‖_F is treated as roundoff and dropped.
 
     Returns:
         The validated :class:`RiccatiGains`.
@@ -434,23 +482,48 @@ def solve_riccati(Q: ArrayLike, R: ArrayLike, *, tol: float = 1e-9) -> RiccatiGa
             f"{_min_eig(Q22):.6g} ≤ 0); choose Q22 symmetric positive definite",
         )
 
-    T12 = _sqrt_spd(R_) @ _sqrt_spd(Q22)
-    K_raw = alpha * (Rinv @ T12) - Q12
-    asym = _rel_asymmetry(K_raw)
-    if asym > tol:
-        raise InvalidGains(
-            "K_not_symmetric",
-            f"K = α R⁻¹T12 − Q12 is not symmetric (relative asymmetry {asym:.3g} > tol "
-            f"{tol:.3g}; R⁻¹T12 = R^-½ Q22^½ is symmetric only when R and Q22 commute); choose "
-            f"commuting R and Q22 (e.g. both diagonal) or give Q12 the skew part of α R⁻¹T12",
-        )
-    K = _sym(K_raw)
+    W = 0.5 * (Q12 - Q12.T)  # the skew part of Q12
+    dropped = 0.0  # the part of Q12 ignored as roundoff
+    if _fro(W) <= tol * _fro(Q_):
+        S = _geometric_mean_rinv(R_, Q22)
+        srs = _fro(S @ R_ @ S - Q22) / _fro(Q22)
+        if not srs <= RESIDUAL_BOUND:
+            raise InvalidGains(
+                "residual",
+                f"the geometric mean S = R⁻¹ # Q22 leaves a residual {srs:.3g} of S R S = Q22 "
+                f"(> {RESIDUAL_BOUND:.3g}); R and Q22 are too ill-conditioned (cond R = "
+                f"{np.linalg.cond(R_):.3g}, cond Q22 = {np.linalg.cond(Q22):.3g}); rescale them",
+            )
+        T12 = R_ @ S
+        K = _sym(alpha * S - _sym(Q12))
+        dropped = _fro(W)
+        remedy = "Q12 = 0 gives K = α S, S = R⁻¹ # Q22"
+    else:
+        if not _is_pd(Q_):
+            raise InvalidGains(
+                "Q_not_pd",
+                f"Q is not positive definite (smallest eigenvalue {_min_eig(Q_):.6g} ≤ 0): Q12 "
+                f"is too large for Q11 and Q22; shrink Q12 in magnitude",
+            )
+        try:
+            K = scipy.linalg.solve_continuous_are(
+                np.zeros((p, p)), np.eye(p), Q22, alpha2 * Rinv, s=Q12.T
+            )
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise InvalidGains(
+                "residual",
+                f"the Riccati solver found no stabilising solution for Q12 with a skew part "
+                f"({exc}); the weights are too ill-conditioned (cond R = "
+                f"{np.linalg.cond(R_):.3g}, cond Q = {np.linalg.cond(Q_):.3g}); rescale them",
+            ) from exc
+        K = _sym(K)
+        T12 = R_ @ (K + Q12) / alpha
+        remedy = "shrink Q12"
     if not _is_pd(K):
         raise InvalidGains(
             "K_not_spd",
             f"K = α R⁻¹T12 − Q12 is not positive definite (smallest eigenvalue "
-            f"{_min_eig(K):.6g} ≤ 0): Q12 is too large; reduce Q12 (Q12 = 0 gives "
-            f"K = α R^-½ Q22^½)",
+            f"{_min_eig(K):.6g} ≤ 0): Q12 is too large; reduce Q12 ({remedy})",
         )
     if not _is_pd(Q_):
         raise InvalidGains(
@@ -462,9 +535,9 @@ def solve_riccati(Q: ArrayLike, R: ArrayLike, *, tol: float = 1e-9) -> RiccatiGa
     _check_hurwitz(T12, alpha, "T12")
 
     gains = RiccatiGains(alpha=alpha, T11=alpha * np.eye(p), T12=T12, K=K, Q=Q_, R=R_, Rinv=Rinv)
-    # The tolerances allowed D11 (Q11 ≠ α²R⁻¹ within tol) and the skew part of K_raw (dropped
-    # by the symmetrisation); the residual may contain exactly these, plus roundoff.
-    accounted = math.sqrt(_fro(D11) ** 2 + 2.0 * _fro(K - K_raw) ** 2) / max(1.0, _fro(Q_))
+    # The tolerances allowed D11 (Q11 ≠ α²R⁻¹ within tol) and a skew part of Q12 dropped as
+    # roundoff; the residual may contain exactly these, plus roundoff.
+    accounted = math.sqrt(_fro(D11) ** 2 + 2.0 * dropped**2) / max(1.0, _fro(Q_))
     _verify_residual(gains, accounted)
     return gains
 
