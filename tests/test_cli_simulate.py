@@ -180,3 +180,23 @@ def test_simulate_bad_spec_value_exits_2_naming_it(tmp_path: Path) -> None:
     assert "epsilon" in lines[0]
     assert "[controller.robust]" in lines[0]
     assert not out.exists()
+
+
+def test_simulate_names_the_constraint_rows_in_the_force_figure(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The CLI passes ConstraintSet.row_labels to the figures (in-process, figures captured)."""
+    import constrained_control.outputs as outputs
+    from constrained_control.cli import main
+
+    seen: list[object] = []
+
+    def capture(out_dir, log, joint_names, position_names, title="", row_labels=None):
+        seen.append(row_labels)
+        return []
+
+    monkeypatch.setattr(outputs, "write_figures", capture)
+    args = ["simulate", str(CONSTANT), "--out", str(tmp_path), "--duration", "0.05", "--quiet"]
+    code = main(args)
+    assert code == 0
+    assert seen == [["tip:cylinder"]]

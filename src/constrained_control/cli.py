@@ -91,6 +91,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             plant_urdf=exp.plant_urdf,
             description=exp.description,
             title=exp.scenario.spec.name if exp.scenario.spec and exp.scenario.spec.name else "",
+            row_labels=exp.scenario.constraint.row_labels,
         )
         from .viz.replay import write_replay_html
 

@@ -14,9 +14,9 @@ import numpy as np
 
 from ..simulation.simulate import SimulationResult
 from .metrics import compute_metrics
-from .plots import write_figures
+from .plots import build_figures, write_figures
 
-__all__ = ["compute_metrics", "write_figures", "write_log", "write_run"]
+__all__ = ["build_figures", "compute_metrics", "write_figures", "write_log", "write_run"]
 
 
 def write_log(path: Path, log: dict[str, np.ndarray], **meta: Any) -> Path:
@@ -37,8 +37,12 @@ def write_run(
     description: dict[str, Any] | None = None,
     title: str = "",
     figures: bool = True,
+    row_labels: list[str] | None = None,
 ) -> dict[str, Any]:
     """Write ``metrics.json``, ``log.npz``, figures and ``plant.urdf`` into ``out_dir``.
+
+    ``row_labels`` names the constraint rows in Fig. 4's legend (``ConstraintSet.row_labels``;
+    ``"row i"`` when None).
 
     Returns:
         The metrics dict (also written).
@@ -60,5 +64,5 @@ def write_run(
         **(description or {}),
     )
     if figures and result.log["t"].size > 1:
-        write_figures(out, result.log, joint_names, position_names, title)
+        write_figures(out, result.log, joint_names, position_names, title, row_labels)
     return metrics

@@ -1,78 +1,251 @@
 """The paper's Figs. 2–6 as PNG files (matplotlib, Agg backend).
 
-- ``fig2_trajectory.png``: x2 and x2d against time (paper Fig. 2);
+- ``fig2_trajectory.png``: x2 (solid, in colour) and x2d (dashed, black, drawn on top) against
+  time (paper Fig. 2), with a lower panel of x2 − x2d, since the two coincide at the upper
+  panel's scale;
 - ``fig3_position_error.png``: x2 − x2d (Fig. 3);
-- ``fig4_force_error.png``: λ − λd (Fig. 4);
+- ``fig4_force_error.png``: λ − λd, one line per constraint row, labelled by the constraint
+  (e.g. ``tip:cylinder``) (Fig. 4);
 - ``fig5_torque_<joint>.png``, ``fig6_torque_<joint>.png`` ...: the torque of each joint, in
   Pinocchio order (Figs. 5 and 6 for the paper's two joints).
+
+The y-range of the force-error and torque figures ignores the start-up transient (the first
+reading is the contact force before the first command, with τ = 0): it is set by the data after
+the first :data:`TRANSIENT_FRACTION` of the run (:func:`robust_limits`). When the transient goes
+off that scale, its window is shaded and a note gives its extreme value, so nothing is hidden.
+
+:func:`build_figures` returns the :class:`~matplotlib.figure.Figure` objects (for tests and
+notebooks); :func:`write_figures` saves them.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ..errors import ConstrainedControlError
 
-def _figure() -> tuple[Figure, Any]:
+#: The start-up window excluded from the y-scale of Figs. 4–6, as a fraction of the run.
+TRANSIENT_FRACTION = 0.02
+#: Padding of the y-range, as a fraction of the data's span.
+MARGIN = 0.05
+#: The colour and style of the desired trajectory in Fig. 2 (the actual ones are C0, C1 ...).
+DESIRED_STYLE: dict[str, Any] = {"color": "black", "linestyle": "--", "linewidth": 1.2}
+
+
+class Limits(NamedTuple):
+    """A y-range set without the start-up transient.
+
+    Attributes:
+        low: Lower y-limit.
+        high: Upper y-limit.
+        t_transient: End of the excluded window [s] (``t[0] + TRANSIENT_FRACTION · duration``).
+        clipped: Whether some data in the window lie outside [low, high].
+        extreme: The value in the window farthest outside [low, high] (0 if none).
+        t_extreme: Its time [s] (``t[0]`` if none).
+    """
+
+    low: float
+    high: float
+    t_transient: float
+    clipped: bool
+    extreme: float
+    t_extreme: float
+
+
+def robust_limits(t: np.ndarray, y: np.ndarray, fraction: float = TRANSIENT_FRACTION) -> Limits:
+    """The y-range of ``y(t)`` from the samples after the start-up window, padded by MARGIN.
+
+    The rule: the window is ``t ≤ t[0] + fraction · (t[-1] − t[0])``; the range is the min and
+    max of the finite samples after it, widened by ``MARGIN`` of their span (of their magnitude,
+    or 1, for a constant signal). With no sample after the window, all samples set it.
+
+    Args:
+        t: ``(k,)`` times [s], increasing.
+        y: ``(k,)`` or ``(k, c)`` values (all columns share the range).
+        fraction: Length of the excluded window as a fraction of the run.
+
+    Returns:
+        The :class:`Limits`.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float).reshape(t.size, -1)
+    t_end = float(t[0] + fraction * (t[-1] - t[0])) if t.size else 0.0
+    after = t > t_end
+    rest = y[after]
+    rest = rest[np.isfinite(rest)]
+    if rest.size == 0:
+        rest = y[np.isfinite(y)]
+    t0 = float(t[0]) if t.size else 0.0
+    if rest.size == 0:
+        return Limits(-1.0, 1.0, t_end, False, 0.0, t0)
+    lo, hi = float(rest.min()), float(rest.max())
+    span = hi - lo
+    pad = MARGIN * span if span > 0 else MARGIN * max(abs(hi), 1.0)
+    low, high = lo - pad, hi + pad
+    with np.errstate(invalid="ignore"):
+        excess = np.where(np.isfinite(y), np.maximum(low - y, y - high), -np.inf)
+    excess[after] = -np.inf
+    if not np.any(excess > 0):
+        return Limits(low, high, t_end, False, 0.0, t0)
+    k, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    return Limits(low, high, t_end, True, float(y[k, c]), float(t[k]))
+
+
+def _figure(rows: int = 1) -> tuple[Figure, list[Axes]]:
     """A figure drawn by the Agg canvas directly: no pyplot and no global backend switch, so
     a notebook's inline plotting is left alone."""
-    fig = Figure(figsize=(6.4, 3.6))
+    if rows == 1:
+        fig = Figure(figsize=(6.4, 3.6))
+        FigureCanvasAgg(fig)
+        return fig, [fig.add_subplot()]
+    fig = Figure(figsize=(6.4, 4.8))
     FigureCanvasAgg(fig)
-    return fig, fig.add_subplot()
+    axes = fig.subplots(rows, 1, sharex=True, gridspec_kw={"height_ratios": [2.2, 1.0]})
+    return fig, list(axes)
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+def _apply_limits(ax: Axes, t: np.ndarray, y: np.ndarray, unit: str) -> Limits:
+    """Set the y-range by :func:`robust_limits`; mark an off-scale transient."""
+    lim = robust_limits(t, y)
+    ax.set_ylim(lim.low, lim.high)
+    if lim.clipped:
+        ax.axvspan(float(t[0]), lim.t_transient, color="0.5", alpha=0.2, linewidth=0)
+        edge = lim.high if lim.extreme > lim.high else lim.low
+        ax.plot(
+            [lim.t_extreme],
+            [edge],
+            marker="^" if edge == lim.high else "v",
+            color="0.25",
+            markersize=6,
+            clip_on=False,
+            zorder=5,
+        )
+        ax.annotate(
+            f"start-up transient off scale\n"
+            f"(reaches {lim.extreme:.3g} {unit} at t = {lim.t_extreme:.3g} s)",
+            xy=(lim.t_transient, edge),
+            xytext=(6, -4 if edge == lim.high else 4),
+            textcoords="offset points",
+            ha="left",
+            va="top" if edge == lim.high else "bottom",
+            fontsize=7,
+            color="0.25",
+            bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.85, "lw": 0},
+            zorder=6,
+        )
+    return lim
+
+
+def _finish(ax: Axes, ylabel: str, title: str, legend: bool, xlabel: bool = True) -> None:
+    if xlabel:
+        ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    if legend:
+        ax.legend(fontsize=7, loc="upper right", framealpha=0.9)
+    ax.grid(alpha=0.3)
+
+
+def build_figures(
+    log: dict[str, np.ndarray],
+    joint_names: Sequence[str],
+    position_names: Sequence[str],
+    title: str = "",
+    row_labels: Sequence[str] | None = None,
+) -> dict[str, Figure]:
+    """The figures of a run's log, by file name, without saving them.
+
+    Args:
+        log: The run's log (``t``, ``x2``, ``x2d``, ``lam``, ``lam_d``, ``tau``; see
+            :mod:`constrained_control.outputs`).
+        joint_names: The joints, in Pinocchio order (one torque figure each).
+        position_names: The position coordinates x2.
+        title: Appended to every figure's title (the spec's name).
+        row_labels: One label per constraint row for Fig. 4's legend (e.g.
+            ``ConstraintSet.row_labels``: ``"tip:cylinder"``); ``"row i"`` when None.
+
+    Returns:
+        ``{"fig2_trajectory.png": Figure, ...}``, in the order written.
+
+    Raises:
+        ConstrainedControlError: When ``row_labels`` has not one label per constraint row.
+    """
+    t = np.asarray(log["t"], dtype=float)
+    suffix = f" — {title}" if title else ""
+    figures: dict[str, Figure] = {}
+    x2, x2d = np.asarray(log["x2"]), np.asarray(log["x2d"])
+
+    fig, (top, bottom) = _figure(rows=2)
+    for i, name in enumerate(position_names):
+        top.plot(t, x2[:, i], color=f"C{i}", linewidth=2.2, label=f"{name} (actual x2)", zorder=2)
+        bottom.plot(t, x2[:, i] - x2d[:, i], color=f"C{i}", linewidth=1.0, label=name)
+    for i, name in enumerate(position_names):
+        label = f"{name} desired x2d" if len(position_names) == 1 else "desired x2d (each)"
+        top.plot(t, x2d[:, i], **DESIRED_STYLE, label=label if i == 0 else None, zorder=3)
+    _finish(top, "x2 [rad]", "Trajectory and desired trajectory" + suffix, True, xlabel=False)
+    bottom.axhline(0.0, **DESIRED_STYLE)
+    _finish(bottom, "x2 - x2d [rad]", "", False)
+    figures["fig2_trajectory.png"] = fig
+
+    fig, (ax,) = _figure()
+    for i, name in enumerate(position_names):
+        ax.plot(t, x2[:, i] - x2d[:, i], label=name)
+    _finish(ax, "x2 - x2d [rad]", "Position error" + suffix, True)
+    figures["fig3_position_error.png"] = fig
+
+    fig, (ax,) = _figure()
+    err = np.asarray(log["lam"]) - np.asarray(log["lam_d"])
+    m = err.shape[1]
+    labels = [f"row {i}" for i in range(m)] if row_labels is None else list(row_labels)
+    if len(labels) != m:
+        raise ConstrainedControlError(
+            f"row_labels has {len(labels)} labels for {m} constraint rows; give one per row "
+            f"(ConstraintSet.row_labels)"
+        )
+    for i in range(m):
+        ax.plot(t, err[:, i], label=labels[i])
+    _apply_limits(ax, t, err, "N")
+    _finish(ax, "lambda - lambda_d [N]", "Force error" + suffix, True)
+    figures["fig4_force_error.png"] = fig
+
+    tau = np.asarray(log["tau"])
+    for j, name in enumerate(joint_names):
+        fig, (ax,) = _figure()
+        ax.plot(t, tau[:, j])
+        _apply_limits(ax, t, tau[:, j], "N m")
+        heading = f"Torque applied to joint {j + 1} ({name})" + suffix
+        _finish(ax, f"tau_{j + 1} [N m]", heading, False)
+        figures[f"fig{5 + j}_torque_{name}.png"] = fig
+    return figures
 
 
 def write_figures(
     out_dir: Path,
     log: dict[str, np.ndarray],
-    joint_names: list[str],
-    position_names: list[str],
+    joint_names: Sequence[str],
+    position_names: Sequence[str],
     title: str = "",
+    row_labels: Sequence[str] | None = None,
 ) -> list[Path]:
-    """Write the figures into ``out_dir``; return their paths."""
+    """Write the figures of :func:`build_figures` into ``out_dir`` (PNG, 110 dpi).
+
+    Returns:
+        The paths written.
+    """
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    t = log["t"]
     paths: list[Path] = []
-    suffix = f" — {title}" if title else ""
-
-    def finish(fig: Figure, ax: Any, ylabel: str, title: str, name: str, legend: bool) -> None:
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        ax.set_title(title + suffix)
-        if legend:
-            ax.legend(fontsize=7)
-        ax.grid(alpha=0.3)
-        paths.append(_save(fig, out_dir / name))
-
-    fig, ax = _figure()
-    for i, name in enumerate(position_names):
-        (line,) = ax.plot(t, log["x2"][:, i], label=f"{name}")
-        ax.plot(t, log["x2d"][:, i], "--", color=line.get_color(), label=f"{name} desired")
-    finish(fig, ax, "x2 [rad]", "Trajectory and desired trajectory", "fig2_trajectory.png", True)
-
-    fig, ax = _figure()
-    for i, name in enumerate(position_names):
-        ax.plot(t, log["x2"][:, i] - log["x2d"][:, i], label=name)
-    finish(fig, ax, "x2 - x2d [rad]", "Position error", "fig3_position_error.png", True)
-
-    fig, ax = _figure()
-    err = log["lam"] - log["lam_d"]
-    for i in range(err.shape[1]):
-        ax.plot(t, err[:, i], label=f"row {i}")
-    finish(fig, ax, "lambda - lambda_d [N]", "Force error", "fig4_force_error.png", True)
-
-    for j, name in enumerate(joint_names):
-        fig, ax = _figure()
-        ax.plot(t, log["tau"][:, j])
-        title = f"Torque applied to joint {j + 1} ({name})"
-        finish(fig, ax, f"tau_{j + 1} [N m]", title, f"fig{5 + j}_torque_{name}.png", False)
+    for name, fig in build_figures(log, joint_names, position_names, title, row_labels).items():
+        fig.tight_layout()
+        path = out_dir / name
+        fig.savefig(path, dpi=110)
+        paths.append(path)
     return paths
