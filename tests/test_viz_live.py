@@ -33,6 +33,10 @@ def test_server_listens_on_loopback_only_and_stops():
         assert server.port in {port for _, port in sockets}
         page = urllib.request.urlopen(server.web_url, timeout=10).read()
         assert b"meshcat" in page.lower()
+        # the toolkit's page: meshcat's viewer with the overlay (legend, playback bar)
+        assert b"cc_overlay_install(viewer)" in page and b'src="main.min.js"' in page
+        script = urllib.request.urlopen(server.web_url + "main.min.js", timeout=10).read()
+        assert b"MeshCat" in script
     assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
 
 

@@ -98,3 +98,64 @@ def test_scene_draws_into_a_static_page():
         "http://" not in html.split("<script>", 2)[2]
         and "https://" not in html.split("<script>", 2)[2]
     )
+
+
+def _recorded(vis, path: str) -> list[dict]:
+    """The meshcat commands recorded at ``path`` (object, properties) as decoded dicts."""
+    import umsgpack
+    from meshcat.servers.tree import find_node
+
+    node = find_node(vis.window.tree, [p for p in path.split("/") if p])
+    blobs = [node.object, *node.properties]
+    return [umsgpack.unpackb(b) for b in blobs if b is not None]
+
+
+def test_desired_path_is_dashed_and_drawn_on_top():
+    from constrained_control.experiment import load_experiment
+
+    scene = load_experiment(ROBOTS / "two_link" / "paper_constant_layer.toml", duration=4.0).scene()
+    vis = static_visualizer()
+    scene.draw(vis)
+    (cmd,) = _recorded(vis, "meshcat/task/desired_path/0")
+    obj = cmd["object"]
+    (mat,) = obj["materials"]
+    assert mat["type"] == "LineDashedMaterial"
+    assert mat["depthTest"] is False and mat["dashSize"] > 0 and mat["gapSize"] > 0
+    assert obj["object"]["renderOrder"] > 0  # after the (default 0) robot and actual path
+    (geom,) = obj["geometries"]
+    attrs = geom["data"]["attributes"]
+    pts = np.frombuffer(attrs["position"]["array"].data, dtype=np.float32).reshape(-1, 3)
+    dist = np.frombuffer(attrs["lineDistance"]["array"].data, dtype=np.float32)
+    # three.js dashes by arc length: the cumulative length of the polyline [m]
+    expected = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    np.testing.assert_allclose(dist, expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(pts, scene.desired_path()[:, 0], atol=1e-6)
+
+
+def test_legend_is_sent_to_the_overlay_not_drawn_in_3d():
+    import json
+
+    from constrained_control.viz.overlay import LEGEND_PATH
+
+    s = load_scenario_two_link()
+    scene = TaskScene(s.robot, s.dynamics, s.constraint.constraints, s.q0, force_scale=0.01)
+    vis = static_visualizer()
+    scene.draw(vis)
+    (cmd,) = _recorded(vis, LEGEND_PATH)
+    assert cmd["type"] == "set_property" and cmd["path"] == LEGEND_PATH
+    legend = json.loads(cmd["value"])
+    texts = [item["text"] for item in legend["items"]]
+    assert any("100 N per m" in t for t in texts), texts  # 1 / force_scale
+    assert "constraint tip: cylinder (where Φ = 0)" in texts
+    assert {item["kind"] for item in legend["items"]} == {"dashed", "line", "arrow", "surface"}
+    # no 3-D text label any more, and the page carries the overlay that renders the legend
+    assert "label" not in vis.window.tree["meshcat"]["task"]
+    html = vis.static_html()
+    assert "function cc_overlay_install(viewer)" in html
+    assert html.index("cc_overlay_install(viewer);") < html.index("cc_cmd(")
+
+
+def load_scenario_two_link():
+    from constrained_control.scenario import load_scenario
+
+    return load_scenario(ROBOTS / "two_link" / "paper.toml")

@@ -65,6 +65,10 @@ def write_replay_html(
 ) -> Path:
     """Write the run as one self-contained HTML file (no network fetches; plays from file://).
 
+    The page plays the run once on opening; its playback bar (play/pause, time slider, speed,
+    time readout ``t = … s``, simulated seconds) and legend are the screen-space overlay of
+    :mod:`~constrained_control.viz.overlay`.
+
     Returns:
         The path written.
     """

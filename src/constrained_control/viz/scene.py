@@ -8,12 +8,13 @@ drawing satisfy Φ = 0, and the force arrow is the contact force
 .. math:: f = \sum_i \lambda_i\, n_i = N^\top \lambda,\qquad J^\top\lambda = J_p^\top f,
 
 with n_i the unit normal of row i at the frame (a row of :math:`N = \nabla h^\top`), i.e. the
-force Jᵀλ seen at the frame. Paths live under ``/task``, the robot under ``/robot``.
+force Jᵀλ seen at the frame. Paths live under ``/task``, the robot under ``/robot``; the
+legend is not drawn in 3-D but sent to the page's screen-space overlay
+(:mod:`~constrained_control.viz.overlay`).
 """
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -89,6 +90,11 @@ def _perpendicular(a: np.ndarray) -> np.ndarray:
     return e / np.linalg.norm(e)
 
 
+def _css(color: int) -> str:
+    """``0xRRGGBB`` as CSS ``"#rrggbb"``."""
+    return f"#{color:06x}"
+
+
 def _surface_material(opacity: float = 0.35) -> g.MeshPhongMaterial:
     return g.MeshPhongMaterial(color=SURFACE_COLOR, opacity=opacity, transparent=True)
 
@@ -97,6 +103,49 @@ def _line(points: np.ndarray, color: int, width: float = 3.0, loop: bool = False
     geom = g.PointsGeometry(np.asarray(points, dtype=np.float32).T)
     mat = g.LineBasicMaterial(color=color, linewidth=width)
     return (g.LineLoop if loop else g.Line)(geom, mat)
+
+
+class _DashedGeometry(g.PointsGeometry):
+    """A polyline's vertices with three.js's ``lineDistance`` attribute (arc length [m]), which
+    ``LineDashedMaterial`` needs (meshcat's loader does not compute it)."""
+
+    def lower(self, object_data: Any) -> dict[str, Any]:
+        data: dict[str, Any] = super().lower(object_data)
+        pts = np.asarray(self.position, dtype=np.float64).T
+        steps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(steps)]).astype(np.float32)
+        data["data"]["attributes"]["lineDistance"] = g.pack_numpy_array(arc)
+        return data
+
+
+class _LineDashedMaterial(g.GenericMaterial):
+    _type = "LineDashedMaterial"
+
+
+class _OnTopLine(g.Line):
+    """A line drawn after everything else (three.js ``renderOrder``)."""
+
+    def lower(self) -> dict[str, Any]:
+        data: dict[str, Any] = super().lower()
+        data["object"]["renderOrder"] = 10
+        return data
+
+
+def _desired_line(points: np.ndarray, color: int, dash: float) -> Any:
+    """The desired path: dashed (``dash`` [m] on, 0.7 ``dash`` off) and drawn on top of
+    everything (no depth test, last render order), so that the actual path, drawn solid
+    underneath, shows in its gaps where the two coincide."""
+    geom = _DashedGeometry(np.asarray(points, dtype=np.float32).T)
+    mat = _LineDashedMaterial(
+        color=color,
+        linewidth=3.0,
+        transparent=True,
+        dashSize=dash,
+        gapSize=0.7 * dash,
+        depthTest=False,
+        depthWrite=False,
+    )
+    return _OnTopLine(geom, mat)
 
 
 def draw_constraint(
@@ -187,19 +236,6 @@ def arrow_transforms(
     shaft = _homogeneous(R, origin + 0.5 * length * d) @ np.diag([1.0, length, 1.0, 1.0])
     head = _homogeneous(R, origin + (length + 0.025) * d)
     return shaft, head
-
-
-def _label_png(text: str) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(9.5, 2.0), dpi=100)
-    FigureCanvasAgg(fig)
-    fig.patch.set_alpha(0.0)
-    fig.text(0.02, 0.5, text, fontsize=24, va="center", color="#1a1a1a", linespacing=1.6)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", transparent=True)
-    return buf.getvalue()
 
 
 @dataclass(eq=False)
@@ -304,8 +340,9 @@ class TaskScene:
                 vis[d.path].set_object(d.geometry, d.material)
             vis[d.path].set_transform(d.transform)
         path = self.desired_path()
+        dash = 0.015 * self._scene_radius()
         for k in range(path.shape[1]):
-            vis[f"task/desired_path/{k}"].set_object(_line(path[:, k], DESIRED_COLOR, 3.0))
+            vis[f"task/desired_path/{k}"].set_object(_desired_line(path[:, k], DESIRED_COLOR, dash))
         shaft = g.Cylinder(1.0, 0.01)
         head = g.Cylinder(0.05, radiusTop=0.0, radiusBottom=0.025)
         for k in range(len(self.constraints)):
@@ -318,27 +355,35 @@ class TaskScene:
         set_camera(vis, target, eye)
         self.show(vis, self.q0, None, None)
 
+    def legend(self) -> list[dict[str, Any]]:
+        """The legend's entries (see :func:`~constrained_control.viz.overlay.legend_json`)."""
+        frames = ", ".join(dict.fromkeys(c.frame for c in self.constraints))
+        items: list[dict[str, Any]] = [
+            {"kind": "dashed", "color": _css(DESIRED_COLOR), "text": f"desired path of {frames}"},
+            {"kind": "line", "color": _css(ACTUAL_COLOR), "text": "actual path"},
+            {
+                "kind": "arrow",
+                "color": _css(FORCE_COLOR),
+                "text": f"contact force Jᵀλ, {1 / self.force_scale:.3g} N per m of arrow "
+                "(faint: desired λd)",
+            },
+        ]
+        for c in self.constraints:
+            text = f"constraint {c.frame}: {c.surface.kind} (where Φ = 0)"
+            items.append({"kind": "surface", "color": _css(SURFACE_COLOR), "text": text})
+        return items
+
     def _draw_label(self, vis: Any) -> None:
-        text = (
-            f"orange arrow: contact force (faint: desired), {1 / self.force_scale:.0f} N per m\n"
-            "green: desired path    red: actual path"
-        )
-        try:
-            tex = g.ImageTexture(image=g.PngImage(_label_png(text)))
-            mat = g.MeshBasicMaterial(map=tex, transparent=True, side=0)  # front face only
-        except Exception:  # pragma: no cover - labels are decoration
-            return
+        """Send the legend to the page's screen-space overlay (:mod:`.overlay`): one
+        ``set_property`` command, so it reaches replay.html and the live viewer alike."""
+        from .overlay import LEGEND_PATH, legend_json
+
+        vis[LEGEND_PATH].set_property("legend", legend_json("constrained-control", self.legend()))
+
+    def _scene_radius(self) -> float:
+        """Radius of the framed task [m] (see :meth:`camera`)."""
         target, eye = self.camera()
-        vis["task/label"].set_object(g.Box([1.425, 0.3, 0.001]), mat)
-        view = eye - target
-        dist = float(np.linalg.norm(view))
-        z = view / dist  # the label faces the camera, its x to the right, y up
-        x = np.cross([0.0, 0.0, 1.0], z)
-        x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-9 else np.array([1.0, 0.0, 0.0])
-        R = np.column_stack([x, np.cross(z, x), z])
-        # in front of the task (towards the camera, outside translucent surfaces), near the top
-        place = target + 0.3 * view + R @ np.array([0.0, 0.2 * dist, 0.0])
-        vis["task/label"].set_transform(_homogeneous(R, place))
+        return float(np.linalg.norm(eye - target)) / float(np.linalg.norm([0.9, -2.6, 0.9]))
 
     def robot_transforms(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """meshcat path → 4×4 transform of every visual of the robot at q."""

@@ -5,6 +5,10 @@ address). :func:`main` runs the same server with the HTTP listener bound to loop
 already bound to 127.0.0.1) and a watchdog that exits when the parent process is gone.
 :class:`LoopbackServer` starts it as a child process and stops it on ``close()``, on SIGTERM
 or SIGINT of the parent (the handlers are installed by :func:`handle_termination`), and at exit.
+
+The viewer page (``/static/`` and ``/static/index.html``) is :func:`live_page`: meshcat's own
+page plus the toolkit's screen-space overlay (legend, playback bar;
+:mod:`~constrained_control.viz.overlay`); every other file is meshcat's, as served by meshcat.
 """
 
 from __future__ import annotations
@@ -25,6 +29,40 @@ from ..errors import (
 )
 
 LOOPBACK = "127.0.0.1"
+
+_LIVE_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>constrained-control (live)</title>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+{overlay_css}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<script src="main.min.js"></script>
+<script>
+{overlay_js}
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+cc_overlay_install(viewer);
+try {{
+  viewer.connect();
+}} catch (e) {{
+  console.info("Not connected to MeshCat websocket server: ", e);
+}}
+</script>
+</body>
+</html>
+"""
+
+
+def live_page() -> str:
+    """The live viewer's HTML: meshcat's viewer (``main.min.js`` from the same server) and the
+    overlay, installed before the websocket connects so that no command is missed."""
+    from .overlay import OVERLAY_CSS, OVERLAY_JS
+
+    return _LIVE_PAGE.format(overlay_css=OVERLAY_CSS, overlay_js=OVERLAY_JS)
 
 
 class LoopbackServer:
@@ -106,14 +144,32 @@ def handle_termination() -> None:
 def main(argv: list[str] | None = None) -> None:
     """Run meshcat's server bound to 127.0.0.1; exit when the parent PID is gone."""
     import tornado.ioloop
+    import tornado.web
     from meshcat.servers import zmqserver
 
     args = sys.argv[1:] if argv is None else argv
     parent = int(args[0]) if args else os.getppid()
+    page = live_page().encode("utf-8")
+
+    class LivePage(tornado.web.RequestHandler):
+        def get(self) -> None:
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.set_header("Cache-Control", "no-store, no-cache, must-revalidate, max-age=0")
+            self.write(page)
 
     class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
         def make_app(self) -> Any:
-            app = super().make_app()
+            app: Any = tornado.web.Application(
+                [
+                    (r"/static/(?:index\.html)?", LivePage),
+                    (
+                        r"/static/(.*)",
+                        zmqserver.StaticFileHandlerNoCache,
+                        {"path": zmqserver.VIEWER_ROOT, "default_filename": zmqserver.VIEWER_HTML},
+                    ),
+                    (r"/", zmqserver.WebSocketHandler, {"bridge": self}),
+                ]
+            )
             listen = app.listen
 
             def listen_loopback(port: int, **kwargs: Any) -> Any:

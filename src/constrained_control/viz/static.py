@@ -5,12 +5,15 @@ Pinocchio's ``MeshcatVisualizer`` works unchanged) but needs no server, no socke
 subprocess: the commands are kept in a scene tree exactly as meshcat's own server keeps them,
 and :meth:`StaticWindow.get_scene` (what ``Visualizer.static_html()`` calls) writes the HTML
 with meshcat's JavaScript inlined and the commands decoded synchronously, in order — nothing is
-fetched from the network, so the file plays from ``file://``.
+fetched from the network, so the file plays from ``file://``. The page carries the toolkit's
+screen-space overlay (:mod:`~constrained_control.viz.overlay`): the legend and a playback bar
+(play/pause, time slider, speed, time readout).
 """
 
 from __future__ import annotations
 
 import base64
+import html
 import os
 from typing import Any
 
@@ -18,18 +21,28 @@ import meshcat
 import umsgpack
 from meshcat.servers.tree import SceneTree, find_node, walk
 
+from .overlay import OVERLAY_CSS, OVERLAY_JS
+
 _VIEWER_JS = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
 
 _TEMPLATE = """<!DOCTYPE html>
 <html>
-<head><meta charset="utf-8"><title>{title}</title></head>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+{overlay_css}
+</style>
+</head>
 <body>
 <div id="meshcat-pane"></div>
 <script>
 {mainminjs}
 </script>
 <script>
+{overlay_js}
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+cc_overlay_install(viewer);
 function cc_cmd(b64) {{
   var s = atob(b64); var a = new Uint8Array(s.length);
   for (var i = 0; i < s.length; i++) a[i] = s.charCodeAt(i);
@@ -38,10 +51,6 @@ function cc_cmd(b64) {{
 {commands}
 window.constrained_control_ready = true;
 </script>
-<style>
-body {{ margin: 0; }}
-#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-</style>
 </body>
 </html>
 """
@@ -88,7 +97,13 @@ class StaticWindow:
                     lines.append(f'cc_cmd("{base64.b64encode(blob).decode("ascii")}");')
         with open(_VIEWER_JS, encoding="utf-8") as f:
             js = f.read()
-        return _TEMPLATE.format(title=self.title, mainminjs=js, commands="\n".join(lines))
+        return _TEMPLATE.format(
+            title=html.escape(self.title),
+            mainminjs=js,
+            overlay_css=OVERLAY_CSS,
+            overlay_js=OVERLAY_JS,
+            commands="\n".join(lines),
+        )
 
     # the rest of ViewerWindow's interface, for code that probes it
     def url(self) -> str:
