@@ -71,10 +71,12 @@ def test_force_legend_names_the_constraints() -> None:
     log = synthetic_log()
     fig = build_figures(log, ["j1", "j2"], ["a", "b"], row_labels=LABELS)["fig4_force_error.png"]
     (ax,) = fig.axes
-    assert [t.get_text() for t in ax.get_legend().get_texts()] == LABELS
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert texts[:2] == LABELS and "off scale" in texts[2] and len(texts) == 3
     # without labels, rows are numbered
     fig = build_figures(log, ["j1", "j2"], ["a", "b"])["fig4_force_error.png"]
-    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["row 0", "row 1"]
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert texts[:2] == ["row 0", "row 1"]
     with pytest.raises(ConstrainedControlError, match="one per row"):
         build_figures(log, ["j1", "j2"], ["a", "b"], row_labels=["only one"])
 
@@ -93,10 +95,10 @@ def test_y_range_excludes_the_start_up_spike(name: str, column: int | None, key:
     assert lo <= rest.min() and rest.max() <= hi  # the rest is on scale ...
     assert not (lo <= y[0].min() and y[0].max() <= hi)  # ... the spike is not
     assert hi - lo < 1.2 * (rest.max() - rest.min())  # and it did not widen the range
-    # the spike is marked: a shaded window and a note with its value
+    # the spike is marked: a shaded window, named in the legend with its value
     assert ax.patches, "no shaded transient window"
-    notes = [t.get_text() for t in ax.texts]
-    assert any(f"{y[0, 0]:.3g}" in n for n in notes), notes
+    notes = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(f"off scale: {y[0, 0]:.3g}" in n for n in notes), notes
 
 
 def test_without_a_spike_nothing_is_clipped_or_marked() -> None:
@@ -109,7 +111,10 @@ def test_without_a_spike_nothing_is_clipped_or_marked() -> None:
         (ax,) = figs[name].axes
         lo, hi = ax.get_ylim()
         assert lo <= y.min() and y.max() <= hi
-        assert not ax.patches and not ax.texts
+        assert not ax.patches
+        legend = ax.get_legend()
+        texts = [t.get_text() for t in legend.get_texts()] if legend else []
+        assert not any("off scale" in t for t in texts), texts
 
 
 def test_robust_limits_rule() -> None:

@@ -12,7 +12,8 @@
 The y-range of the force-error and torque figures ignores the start-up transient (the first
 reading is the contact force before the first command, with τ = 0): it is set by the data after
 the first :data:`TRANSIENT_FRACTION` of the run (:func:`robust_limits`). When the transient goes
-off that scale, its window is shaded and a note gives its extreme value, so nothing is hidden.
+off that scale, its window is shaded, a triangle marks where it leaves the scale and a legend
+entry gives its extreme value and time, so nothing is hidden.
 
 :func:`build_figures` returns the :class:`~matplotlib.figure.Figure` objects (for tests and
 notebooks); :func:`write_figures` saves them.
@@ -112,11 +113,23 @@ def _figure(rows: int = 1) -> tuple[Figure, list[Axes]]:
 
 
 def _apply_limits(ax: Axes, t: np.ndarray, y: np.ndarray, unit: str) -> Limits:
-    """Set the y-range by :func:`robust_limits`; mark an off-scale transient."""
+    """Set the y-range by :func:`robust_limits`; mark an off-scale transient.
+
+    The mark: the excluded window shaded, a triangle on the axis edge where the transient
+    leaves the scale, and a legend entry with its extreme value and time.
+    """
     lim = robust_limits(t, y)
     ax.set_ylim(lim.low, lim.high)
     if lim.clipped:
-        ax.axvspan(float(t[0]), lim.t_transient, color="0.5", alpha=0.2, linewidth=0)
+        ax.axvspan(
+            float(t[0]),
+            lim.t_transient,
+            color="0.5",
+            alpha=0.25,
+            linewidth=0,
+            label=f"start-up transient, off scale: {lim.extreme:.3g} {unit} "
+            f"at t = {lim.t_extreme:.3g} s",
+        )
         edge = lim.high if lim.extreme > lim.high else lim.low
         ax.plot(
             [lim.t_extreme],
@@ -126,19 +139,6 @@ def _apply_limits(ax: Axes, t: np.ndarray, y: np.ndarray, unit: str) -> Limits:
             markersize=6,
             clip_on=False,
             zorder=5,
-        )
-        ax.annotate(
-            f"start-up transient off scale\n"
-            f"(reaches {lim.extreme:.3g} {unit} at t = {lim.t_extreme:.3g} s)",
-            xy=(lim.t_transient, edge),
-            xytext=(6, -4 if edge == lim.high else 4),
-            textcoords="offset points",
-            ha="left",
-            va="top" if edge == lim.high else "bottom",
-            fontsize=7,
-            color="0.25",
-            bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.85, "lw": 0},
-            zorder=6,
         )
     return lim
 
@@ -150,7 +150,7 @@ def _finish(ax: Axes, ylabel: str, title: str, legend: bool, xlabel: bool = True
     if title:
         ax.set_title(title)
     if legend:
-        ax.legend(fontsize=7, loc="upper right", framealpha=0.9)
+        ax.legend(fontsize=7, loc="best", framealpha=0.9)
     ax.grid(alpha=0.3)
 
 
@@ -220,9 +220,9 @@ def build_figures(
     for j, name in enumerate(joint_names):
         fig, (ax,) = _figure()
         ax.plot(t, tau[:, j])
-        _apply_limits(ax, t, tau[:, j], "N m")
+        lim = _apply_limits(ax, t, tau[:, j], "N m")
         heading = f"Torque applied to joint {j + 1} ({name})" + suffix
-        _finish(ax, f"tau_{j + 1} [N m]", heading, False)
+        _finish(ax, f"tau_{j + 1} [N m]", heading, lim.clipped)
         figures[f"fig{5 + j}_torque_{name}.png"] = fig
     return figures
 
