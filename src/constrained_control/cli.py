@@ -196,6 +196,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 title=title,
                 extra_files={"replay.html": replay},
                 interrupted=signals.while_writing,
+                row_labels=exp.scenario.constraint.row_labels,
             )
         except OutputError as exc:
             if exc.metrics:

@@ -22,10 +22,11 @@ from .rundir import RunDirectory, RunRecord, check_out_dir, load_run
 
 if TYPE_CHECKING:
     from .metrics import compute_metrics
-    from .plots import write_figures
+    from .plots import build_figures, write_figures
     from .writer import write_log, write_run
 
 _LAZY = {
+    "build_figures": ".plots",
     "compute_metrics": ".metrics",
     "write_figures": ".plots",
     "write_log": ".writer",
@@ -36,6 +37,7 @@ __all__ = [
     "RunBudget",
     "RunDirectory",
     "RunRecord",
+    "build_figures",
     "check_out_dir",
     "check_run_budget",
     "compute_metrics",

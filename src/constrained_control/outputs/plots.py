@@ -1,40 +1,107 @@
 """The paper's Figs. 2–6 as PNG files (matplotlib, Agg backend).
 
-- ``fig2_trajectory.png``: x2 and x2d against time (paper Fig. 2);
+- ``fig2_trajectory.png``: x2 (solid, in colour) and x2d (dashed, black, drawn on top) against
+  time (paper Fig. 2), with a lower panel of x2 − x2d, since the two coincide at the upper
+  panel's scale;
 - ``fig3_position_error.png``: x2 − x2d (Fig. 3);
-- ``fig4_force_error.png``: λ − λd (Fig. 4);
+- ``fig4_force_error.png``: λ − λd, one line per constraint row, labelled by the constraint
+  (e.g. ``tip:cylinder``) (Fig. 4);
 - ``fig5_torque_<joint>.png``, ``fig6_torque_<joint>.png`` ...: the torque of each joint, in
   Pinocchio order (Figs. 5 and 6 for the paper's two joints; :func:`figure_name`).
 
-Non-finite values are drawn as gaps; a figure that cannot be drawn at all (an axis range
-past float64) raises, and :func:`~constrained_control.outputs.write_run` reports it.
+Non-finite values are drawn as gaps; a figure that cannot be drawn at all (an axis range past
+float64) raises, and :func:`~constrained_control.outputs.write_run` reports it.
+
+The y-range of the force-error and torque figures ignores the start-up transient (the first
+reading is the contact force before the first command, with τ = 0): it is set by the data after
+the first :data:`TRANSIENT_FRACTION` of the run (:func:`robust_limits`). When the transient goes
+off that scale, its window is shaded, a triangle marks where it leaves the scale and a legend
+entry gives its extreme value and time, so nothing is hidden.
+
+:func:`build_figures` returns the :class:`~matplotlib.figure.Figure` objects (for tests and
+notebooks); :func:`write_figures` saves them.
 """
 
 from __future__ import annotations
 
 import re
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ..errors import ConstrainedControlError
 
-def _figure() -> tuple[Figure, Any]:
-    """A figure drawn by the Agg canvas directly: no pyplot and no global backend switch, so
-    a notebook's inline plotting is left alone."""
-    fig = Figure(figsize=(6.4, 3.6))
-    FigureCanvasAgg(fig)
-    return fig, fig.add_subplot()
+#: The start-up window excluded from the y-scale of Figs. 4–6, as a fraction of the run.
+TRANSIENT_FRACTION = 0.02
+#: Padding of the y-range, as a fraction of the data's span.
+MARGIN = 0.05
+#: The colour and style of the desired trajectory in Fig. 2 (the actual ones are C0, C1 ...).
+DESIRED_STYLE: dict[str, Any] = {"color": "black", "linestyle": "--", "linewidth": 1.2}
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+class Limits(NamedTuple):
+    """A y-range set without the start-up transient.
+
+    Attributes:
+        low: Lower y-limit.
+        high: Upper y-limit.
+        t_transient: End of the excluded window [s] (``t[0] + TRANSIENT_FRACTION · duration``).
+        clipped: Whether some data in the window lie outside [low, high].
+        extreme: The value in the window farthest outside [low, high] (0 if none).
+        t_extreme: Its time [s] (``t[0]`` if none).
+    """
+
+    low: float
+    high: float
+    t_transient: float
+    clipped: bool
+    extreme: float
+    t_extreme: float
+
+
+def robust_limits(t: np.ndarray, y: np.ndarray, fraction: float = TRANSIENT_FRACTION) -> Limits:
+    """The y-range of ``y(t)`` from the samples after the start-up window, padded by MARGIN.
+
+    The rule: the window is ``t ≤ t[0] + fraction · (t[-1] − t[0])``; the range is the min and
+    max of the finite samples after it, widened by ``MARGIN`` of their span (of their magnitude,
+    or 1, for a constant signal). With no sample after the window, all samples set it.
+
+    Args:
+        t: ``(k,)`` times [s], increasing.
+        y: ``(k,)`` or ``(k, c)`` values (all columns share the range).
+        fraction: Length of the excluded window as a fraction of the run.
+
+    Returns:
+        The :class:`Limits`.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float).reshape(t.size, -1)
+    t_end = float(t[0] + fraction * (t[-1] - t[0])) if t.size else 0.0
+    after = t > t_end
+    rest = y[after]
+    rest = rest[np.isfinite(rest)]
+    if rest.size == 0:
+        rest = y[np.isfinite(y)]
+    t0 = float(t[0]) if t.size else 0.0
+    if rest.size == 0:
+        return Limits(-1.0, 1.0, t_end, False, 0.0, t0)
+    lo, hi = float(rest.min()), float(rest.max())
+    span = hi - lo
+    pad = MARGIN * span if span > 0 else MARGIN * max(abs(hi), 1.0)
+    low, high = lo - pad, hi + pad
+    with np.errstate(invalid="ignore"):
+        excess = np.where(np.isfinite(y), np.maximum(low - y, y - high), -np.inf)
+    excess[after] = -np.inf
+    if not np.any(excess > 0):
+        return Limits(low, high, t_end, False, 0.0, t0)
+    k, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    return Limits(low, high, t_end, True, float(y[k, c]), float(t[k]))
 
 
 def figure_name(k: int, kind: str) -> str:
@@ -44,70 +111,151 @@ def figure_name(k: int, kind: str) -> str:
     return f"fig{k}_{safe}.png"
 
 
-def _plottable(x: np.ndarray) -> np.ndarray:
+def _plottable(x: Any) -> np.ndarray:
     """float64 values with inf replaced by NaN (a gap in the line, not an axis to infinity)."""
     y = np.array(x, dtype=float)
     y[~np.isfinite(y)] = np.nan
     return y
 
 
-def figure_writers(
+def _figure(rows: int = 1) -> tuple[Figure, list[Axes]]:
+    """A figure drawn by the Agg canvas directly: no pyplot and no global backend switch, so
+    a notebook's inline plotting is left alone."""
+    if rows == 1:
+        fig = Figure(figsize=(6.4, 3.6))
+        FigureCanvasAgg(fig)
+        return fig, [fig.add_subplot()]
+    fig = Figure(figsize=(6.4, 4.8))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, 1, sharex=True, gridspec_kw={"height_ratios": [2.2, 1.0]})
+    return fig, list(axes)
+
+
+def _apply_limits(ax: Axes, t: np.ndarray, y: np.ndarray, unit: str) -> Limits:
+    """Set the y-range by :func:`robust_limits`; mark an off-scale transient.
+
+    The mark: the excluded window shaded, a triangle on the axis edge where the transient
+    leaves the scale, and a legend entry with its extreme value and time.
+    """
+    lim = robust_limits(t, y)
+    ax.set_ylim(lim.low, lim.high)
+    if lim.clipped:
+        ax.axvspan(
+            float(t[0]),
+            lim.t_transient,
+            color="0.5",
+            alpha=0.25,
+            linewidth=0,
+            label=f"start-up transient, off scale: {lim.extreme:.3g} {unit} "
+            f"at t = {lim.t_extreme:.3g} s",
+        )
+        edge = lim.high if lim.extreme > lim.high else lim.low
+        ax.plot(
+            [lim.t_extreme],
+            [edge],
+            marker="^" if edge == lim.high else "v",
+            color="0.25",
+            markersize=6,
+            clip_on=False,
+            zorder=5,
+        )
+    return lim
+
+
+def _finish(ax: Axes, ylabel: str, title: str, legend: bool, xlabel: bool = True) -> None:
+    if xlabel:
+        ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    if legend:
+        ax.legend(fontsize=7, loc="best", framealpha=0.9)
+    ax.grid(alpha=0.3)
+
+
+def figure_builders(
     log: dict[str, np.ndarray],
-    joint_names: list[str],
-    position_names: list[str],
+    joint_names: Sequence[str],
+    position_names: Sequence[str],
     title: str = "",
-) -> list[tuple[str, Callable[[Path], Path]]]:
-    """The figures of a run as (file name, ``draw(path)``) pairs, in order; each draws one
-    figure and saves it to ``path``."""
+    row_labels: Sequence[str] | None = None,
+) -> list[tuple[str, Callable[[], Figure]]]:
+    """The figures of a run's log as (file name, ``build() -> Figure``) pairs, in order.
+
+    Args:
+        log: The run's log (``t``, ``x2``, ``x2d``, ``lam``, ``lam_d``, ``tau``; see
+            :mod:`constrained_control.outputs`).
+        joint_names: The joints, in Pinocchio order (one torque figure each).
+        position_names: The position coordinates x2.
+        title: Appended to every figure's title (the spec's name).
+        row_labels: One label per constraint row for Fig. 4's legend (e.g.
+            ``ConstraintSet.row_labels``: ``"tip: cylinder"``); ``"row i"`` when None.
+
+    Raises:
+        ConstrainedControlError: When ``row_labels`` has not one label per constraint row.
+    """
     t = _plottable(log["t"])
     suffix = f" — {title}" if title else ""
+    x2, x2d = _plottable(log["x2"]), _plottable(log["x2d"])
+    err = _plottable(np.asarray(log["lam"]) - np.asarray(log["lam_d"]))
+    tau = _plottable(log["tau"])
     style = "-" if t.size > 2 else ".-"  # a run of one or two ticks still shows its points
+    m = err.shape[1]
+    labels = [f"row {i}" for i in range(m)] if row_labels is None else list(row_labels)
+    if len(labels) != m:
+        raise ConstrainedControlError(
+            f"row_labels has {len(labels)} labels for {m} constraint rows; give one per row "
+            f"(ConstraintSet.row_labels)"
+        )
 
-    def finish(fig: Figure, ax: Any, ylabel: str, heading: str, legend: bool, path: Path) -> Path:
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        ax.set_title(heading + suffix)
-        if legend:
-            ax.legend(fontsize=7)
-        ax.grid(alpha=0.3)
-        return _save(fig, path)
-
-    def trajectory(path: Path) -> Path:
-        fig, ax = _figure()
+    def trajectory() -> Figure:
+        fig, (top, bottom) = _figure(rows=2)
         for i, name in enumerate(position_names):
-            (line,) = ax.plot(t, _plottable(log["x2"][:, i]), style, label=f"{name}")
-            ax.plot(
+            top.plot(
                 t,
-                _plottable(log["x2d"][:, i]),
-                "--",
-                color=line.get_color(),
-                label=f"{name} desired",
+                x2[:, i],
+                style,
+                color=f"C{i}",
+                linewidth=2.2,
+                label=f"{name} (actual x2)",
+                zorder=2,
             )
-        return finish(fig, ax, "x2 [rad]", "Trajectory and desired trajectory", True, path)
-
-    def position_error(path: Path) -> Path:
-        fig, ax = _figure()
+            bottom.plot(t, x2[:, i] - x2d[:, i], style, color=f"C{i}", linewidth=1.0, label=name)
         for i, name in enumerate(position_names):
-            ax.plot(t, _plottable(log["x2"][:, i] - log["x2d"][:, i]), style, label=name)
-        return finish(fig, ax, "x2 - x2d [rad]", "Position error", True, path)
+            label = f"{name} desired x2d" if len(position_names) == 1 else "desired x2d (each)"
+            top.plot(t, x2d[:, i], **DESIRED_STYLE, label=label if i == 0 else None, zorder=3)
+        _finish(top, "x2 [rad]", "Trajectory and desired trajectory" + suffix, True, xlabel=False)
+        bottom.axhline(0.0, **DESIRED_STYLE)
+        _finish(bottom, "x2 - x2d [rad]", "", False)
+        return fig
 
-    def force_error(path: Path) -> Path:
-        fig, ax = _figure()
-        err = _plottable(log["lam"] - log["lam_d"])
-        for i in range(err.shape[1]):
-            ax.plot(t, err[:, i], style, label=f"row {i}")
-        return finish(fig, ax, "lambda - lambda_d [N]", "Force error", True, path)
+    def position_error() -> Figure:
+        fig, (ax,) = _figure()
+        for i, name in enumerate(position_names):
+            ax.plot(t, x2[:, i] - x2d[:, i], style, label=name)
+        _finish(ax, "x2 - x2d [rad]", "Position error" + suffix, True)
+        return fig
 
-    def torque(j: int, name: str) -> Callable[[Path], Path]:
-        def draw(path: Path) -> Path:
-            fig, ax = _figure()
-            ax.plot(t, _plottable(log["tau"][:, j]), style)
-            heading = f"Torque applied to joint {j + 1} ({name})"
-            return finish(fig, ax, f"tau_{j + 1} [N m]", heading, False, path)
+    def force_error() -> Figure:
+        fig, (ax,) = _figure()
+        for i in range(m):
+            ax.plot(t, err[:, i], style, label=labels[i])
+        _apply_limits(ax, t, err, "N")
+        _finish(ax, "lambda - lambda_d [N]", "Force error" + suffix, True)
+        return fig
 
-        return draw
+    def torque(j: int, name: str) -> Callable[[], Figure]:
+        def build() -> Figure:
+            fig, (ax,) = _figure()
+            ax.plot(t, tau[:, j], style)
+            lim = _apply_limits(ax, t, tau[:, j], "N m")
+            heading = f"Torque applied to joint {j + 1} ({name})" + suffix
+            _finish(ax, f"tau_{j + 1} [N m]", heading, lim.clipped)
+            return fig
 
-    out: list[tuple[str, Callable[[Path], Path]]] = [
+        return build
+
+    out: list[tuple[str, Callable[[], Figure]]] = [
         ("fig2_trajectory.png", trajectory),
         ("fig3_position_error.png", position_error),
         ("fig4_force_error.png", force_error),
@@ -115,6 +263,43 @@ def figure_writers(
     for j, name in enumerate(joint_names):
         out.append((figure_name(5 + j, f"torque_{name}"), torque(j, name)))
     return out
+
+
+def build_figures(
+    log: dict[str, np.ndarray],
+    joint_names: Sequence[str],
+    position_names: Sequence[str],
+    title: str = "",
+    row_labels: Sequence[str] | None = None,
+) -> dict[str, Figure]:
+    """The figures of :func:`figure_builders`, built (for tests and notebooks), by file name."""
+    return {
+        name: build()
+        for name, build in figure_builders(log, joint_names, position_names, title, row_labels)
+    }
+
+
+def figure_writers(
+    log: dict[str, np.ndarray],
+    joint_names: Sequence[str],
+    position_names: Sequence[str],
+    title: str = "",
+    row_labels: Sequence[str] | None = None,
+) -> list[tuple[str, Callable[[Path], Path]]]:
+    """The figures as (file name, ``draw(path)``) pairs: each builds one figure and saves it
+    (PNG, 110 dpi)."""
+
+    def saver(build: Callable[[], Figure]) -> Callable[[Path], Path]:
+        def draw(path: Path) -> Path:
+            fig = build()
+            fig.tight_layout()
+            fig.savefig(path, dpi=110)
+            return path
+
+        return draw
+
+    builders = figure_builders(log, joint_names, position_names, title, row_labels)
+    return [(name, saver(build)) for name, build in builders]
 
 
 def draw_figure(draw: Callable[[Path], Path], path: Path) -> None:
@@ -129,18 +314,20 @@ def draw_figure(draw: Callable[[Path], Path], path: Path) -> None:
 def write_figures(
     out_dir: Path,
     log: dict[str, np.ndarray],
-    joint_names: list[str],
-    position_names: list[str],
+    joint_names: Sequence[str],
+    position_names: Sequence[str],
     title: str = "",
+    row_labels: Sequence[str] | None = None,
 ) -> list[Path]:
     """Write the figures straight into ``out_dir`` (no staging); return their paths.
 
-    :func:`~constrained_control.outputs.write_run` writes them as part of a run instead,
-    where a figure that cannot be drawn becomes a warning in ``metrics.json``.
+    :func:`~constrained_control.outputs.write_run` writes them as part of a run instead, where
+    a figure that cannot be drawn becomes a warning in ``metrics.json``.
     """
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, draw in figure_writers(log, joint_names, position_names, title):
+    paths: list[Path] = []
+    for name, draw in figure_writers(log, joint_names, position_names, title, row_labels):
         draw_figure(draw, out_dir / name)
         paths.append(out_dir / name)
     return paths

@@ -48,6 +48,7 @@ def write_run(
     figures: bool = True,
     extra_files: Mapping[str, FileWriter] | None = None,
     interrupted: Callable[[], str | None] | None = None,
+    row_labels: list[str] | None = None,
 ) -> dict[str, Any]:
     """Write a run's ``log.npz``, ``plant.urdf``, figures, extra files and, last,
     ``metrics.json`` into ``out_dir``, replacing the previous run there only once all exist.
@@ -69,6 +70,8 @@ def write_run(
         interrupted: Called between files; returns a description of a signal received since
             the run ended (then the remaining figures and extra files are skipped and an
             ``ok`` status becomes ``interrupted``), or None.
+        row_labels: One label per constraint row for Fig. 4's legend
+            (``ConstraintSet.row_labels``); ``"row i"`` when None.
 
     Returns:
         The metrics as written (with ``warnings``, ``format_version`` and ``files``, the
@@ -102,7 +105,10 @@ def write_run(
                 stage.write("plant.urdf", lambda path: path.write_text(plant_urdf, "utf-8"))
             writers: list[tuple[str, FileWriter]] = []
             if figures:
-                for name, draw in figure_writers(result.log, joint_names, position_names, title):
+                drawings = figure_writers(
+                    result.log, joint_names, position_names, title, row_labels
+                )
+                for name, draw in drawings:
                     writers.append((name, functools.partial(draw_figure, draw)))
             writers.extend((extra_files or {}).items())
             note = None

@@ -130,6 +130,9 @@ def write_replay_html(
 
     A run longer than :data:`~constrained_control.outputs.budget.MAX_REPLAY_FRAMES` frames
     at ``fps`` is shown at a lower frame rate (said in ``notes``), so the file stays bounded.
+    The page plays the run once on opening; its playback bar (play/pause, time slider, speed,
+    time readout ``t = … s``, simulated seconds) and legend are the screen-space overlay of
+    :mod:`~constrained_control.viz.overlay`.
 
     Returns:
         The path written.
