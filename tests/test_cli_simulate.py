@@ -413,17 +413,17 @@ def test_simulate_names_the_constraint_rows_in_the_force_figure(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The CLI passes ConstraintSet.row_labels to the figures (in-process, figures captured)."""
-    import constrained_control.outputs as outputs
+    import constrained_control.outputs.writer as writer
     from constrained_control.cli import main
 
     seen: list[object] = []
 
-    def capture(out_dir, log, joint_names, position_names, title="", row_labels=None):
+    def capture(log, joint_names, position_names, title="", row_labels=None):
         seen.append(row_labels)
         return []
 
-    monkeypatch.setattr(outputs, "write_figures", capture)
+    monkeypatch.setattr(writer, "figure_writers", capture)
     args = ["simulate", str(CONSTANT), "--out", str(tmp_path), "--duration", "0.05", "--quiet"]
     code = main(args)
     assert code == 0
-    assert seen == [["tip:cylinder"]]
+    assert seen == [["tip: cylinder"]]
