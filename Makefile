@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup browser demo test lint bench clean
+.PHONY: setup browser demo test lint bench mutation clean
 
 setup: $(STAMP)
 
@@ -40,6 +40,12 @@ lint: setup
 bench: setup
 	$(BIN)/python benchmarks/bench_dynamics.py
 	$(BIN)/python benchmarks/bench_control.py
+	$(BIN)/python benchmarks/bench_plant.py
+
+# Deliberate mistakes (a surface row's sign, its curvature, T2, Ṫ2, C2*, τ22 ...) that the
+# physics tests must catch; see tests/mutation/run.py.
+mutation: setup
+	$(BIN)/python tests/mutation/run.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache .mypy_cache .ruff_cache

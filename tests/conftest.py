@@ -44,6 +44,16 @@ def _import_example(name: str):
     return module
 
 
+def stderr_lines(text: str) -> list[str]:
+    """Standard error's lines without the one-time announcement that the control loop is
+    being compiled (printed by any process that finds no cached machine code; see
+    constrained_control.compiled)."""
+    return [
+        ln for ln in text.strip().splitlines()
+        if not ln.startswith("constrained-control: compiling the control loop")
+    ]  # fmt: skip
+
+
 #: The example's ellipsoid is registered for the whole session, so that every test that runs
 #: over the registered surface kinds runs over a kind defined outside the package too.
 CUSTOM_SURFACE = _import_example("custom_surface")

@@ -1,5 +1,5 @@
-"""Smoke tests of benchmarks/bench_dynamics.py and bench_control.py: they run and print
-their summary lines.
+"""Smoke tests of the benchmarks (bench_dynamics, bench_control, bench_plant): they run and
+print their summary lines.
 
 No timing is asserted: machines are noisy.
 """
@@ -10,6 +10,8 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_dynamics.py"
 LAST_LINE = re.compile(
@@ -47,3 +49,20 @@ def test_bench_control_quick(tmp_path: Path) -> None:
     lines = run_quick(BENCH_CONTROL, tmp_path)
     assert CONTROL_LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
     assert CONTROL_SIM_LINE.match(lines[-2]), f"unexpected second-to-last line: {lines[-2]!r}"
+
+
+BENCH_PLANT = BENCH.with_name("bench_plant.py")
+PLANT_LAST_LINE = re.compile(r"^plant period / mujoco rk4: ur5 \d+\.\d\d, panda \d+\.\d\d$")
+
+
+def test_bench_plant_quick(tmp_path: Path) -> None:
+    """MuJoCo is in the dev extras (through ``bench``): this runs wherever the tests run."""
+    lines = run_quick(BENCH_PLANT, tmp_path)
+    assert PLANT_LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
+    # Both arms report the violation each simulator holds: the plant's hard constraint stays
+    # on the manifold; MuJoCo's soft equality holds its gap finite.
+    rows = [ln.split() for ln in lines if ln.startswith(("ur5 ", "panda "))]
+    assert len(rows) == 2, lines
+    for cols in rows:
+        plant_phi, mujoco_gap = float(cols[-4]), float(cols[-3])  # before "<= target"
+        assert plant_phi < 1e-8 and np.isfinite(mujoco_gap), cols

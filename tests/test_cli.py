@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import CYL, INIT, ROBOT, billion_laughs, cylinder
+from conftest import CYL, INIT, ROBOT, billion_laughs, cylinder, stderr_lines
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "robots" / "two_link" / "paper.toml"
@@ -34,7 +34,9 @@ def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[st
 def test_inspect_paper_text() -> None:
     res = run_cli("inspect", str(PAPER))
     assert res.returncode == 0, res.stderr
-    assert res.stderr == ""
+    # Nothing on stderr but, on a machine where the loop is not compiled yet, the one-line
+    # announcement that it is being compiled.
+    assert stderr_lines(res.stderr) == [], res.stderr
     out = res.stdout
     assert "force q1 = ['elbow']" in out
     assert "position q2 = ['shoulder']" in out
@@ -141,9 +143,9 @@ def test_bad_input_one_error_line(
     assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
     assert "Traceback" not in res.stderr
     assert res.stdout == ""
-    lines = res.stderr.splitlines()
+    lines = stderr_lines(res.stderr)
     assert len(lines) == 1, res.stderr
-    assert res.stderr == lines[0] + "\n"
+    assert res.stderr.endswith(lines[0] + "\n")
     line = lines[0]
     assert line.startswith("error: "), line
     for culprit in culprits:

@@ -21,6 +21,8 @@ import pytest
 
 from constrained_control.outputs import load_run
 
+from conftest import stderr_lines
+
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "robots" / "two_link" / "paper.toml"
 CONSTANT = REPO / "robots" / "two_link" / "paper_constant_layer.toml"
@@ -182,7 +184,7 @@ def test_simulate_bad_spec_value_exits_2_naming_it(tmp_path: Path) -> None:
     out = tmp_path / "out"
     res = simulate(str(spec), "--out", str(out), "--quiet")
     assert res.returncode == 2, (res.stdout, res.stderr)
-    lines = res.stderr.strip().splitlines()
+    lines = stderr_lines(res.stderr)
     assert len(lines) == 1, res.stderr
     assert lines[0].startswith("error: ")
     assert "epsilon" in lines[0]
@@ -210,7 +212,7 @@ LONG = ("--duration", "2000", "--quiet")
 def assert_refused(res: subprocess.CompletedProcess[str], words: str) -> str:
     """Exit 2, exactly one stderr line, an error naming ``words``, and no run started."""
     assert res.returncode == 2, (res.stdout, res.stderr)
-    lines = res.stderr.strip().splitlines()
+    lines = stderr_lines(res.stderr)
     assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
     assert words in lines[0], lines[0]
     assert "simulating" not in res.stderr and res.stdout == ""
@@ -385,7 +387,7 @@ def test_replay_of_a_damaged_folder_is_one_line(two_tick_run: Path, tmp_path: Pa
     (out / "log.npz").write_bytes(data[:100])
     res = replay(out)
     assert res.returncode == 2, res.stderr
-    assert res.stderr.strip().splitlines() == [
+    assert stderr_lines(res.stderr) == [
         f"error: {out}: log.npz is 100 bytes but metrics.json lists {len(data)} (truncated or "
         "replaced); rerun simulate"
     ]

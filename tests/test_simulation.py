@@ -1,4 +1,4 @@
-"""The closed loop against the truth plant (DESIGN §3–§5): the force loop's closed form (21),
+"""The closed loop against the truth plant (conventions §3–§5): the force loop's closed form (21),
 the plant against the reduced model (10), the Lyapunov function (42) of the nominal loop, the
 paper's scenario and its chattering, UR5/Panda convergence, divergence, noise and replay.
 
@@ -238,7 +238,7 @@ def test_paper_scenario_tracks_but_chatters(paper_runs: dict[str, Any]) -> None:
 
 
 def test_paper_constant_layer_tracks_without_chattering(paper_runs: dict[str, Any]) -> None:
-    """Measured: position_error_final 3.0e-4 rad, force_error_final 0.094 N (DESIGN §4's
+    """Measured: position_error_final 3.0e-4 rad, force_error_final 0.094 N (conventions §4's
     study: |x̃2| ≤ 3.3e-4 rad, |λ − λd| ≤ 0.16 N)."""
     result, m, caught = paper_runs["constant"]
     assert result.ok, result.reason
@@ -250,7 +250,7 @@ def test_paper_constant_layer_tracks_without_chattering(paper_runs: dict[str, An
 
 
 def test_paper_robust_term_matters(paper_runs: dict[str, Any]) -> None:
-    """Measured: optimal only 1.87e-2 rad vs mnif 2.7e-4 rad (68×), as DESIGN §4's ≈ 2e-2."""
+    """Measured: optimal only 1.87e-2 rad vs mnif 2.7e-4 rad (68×), as conventions §4's ≈ 2e-2."""
     result, m_opt, caught = paper_runs["optimal"]
     _, m_mnif, _ = paper_runs["paper"]
     assert result.ok, result.reason

@@ -13,11 +13,12 @@ import textwrap
 
 import numpy as np
 import pytest
+from numba.core import config as numba_config
 
-from constrained_control import InvalidConstraint, make_surface, registered_kinds
+from constrained_control import InvalidConstraint, make_surface, register_surface, registered_kinds
 from constrained_control.surfaces import line_normals, surface_kind
 
-from conftest import BUILTIN_KINDS, ROOT, SURFACE_KINDS
+from conftest import BUILTIN_KINDS, EXAMPLES, ROOT, SURFACE_KINDS
 from conftest import make_surface as surface_through
 
 
@@ -135,14 +136,12 @@ def test_registry_order_and_duplicates():
     assert names[: len(BUILTIN_KINDS)] == BUILTIN_KINDS
     assert [k.index for k in registered_kinds()] == list(range(len(names)))
     assert surface_kind("ellipsoid").source_digest, "the example's source is hashed"
-    from constrained_control import register_surface
-
-    sphere = surface_kind("sphere")
+    sphere, plane = surface_kind("sphere"), surface_kind("plane")
     with pytest.raises(InvalidConstraint, match="already registered"):
         register_surface(
             "sphere",
             rows=1,
-            evaluate=sphere.evaluate,
+            evaluate=plane.evaluate,
             keys=sphere.keys,
             params=sphere.params,
             draw=sphere.draw,
@@ -194,6 +193,9 @@ print("index", k.index, k2.index, surface_kind("slab") is k2, len(registered_kin
 """
 
 
+@pytest.mark.skipif(
+    bool(numba_config.DISABLE_JIT), reason="checks the compiler (the mutation check runs without)"
+)
 def test_registration_refuses_allocating_functions_and_replaces_in_place():
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     out = subprocess.run(
@@ -210,3 +212,25 @@ def test_registration_refuses_allocating_functions_and_replaces_in_place():
     assert "allocates no arrays" in lines[0] and len(lines[0]) < 400
     n_builtin = len(BUILTIN_KINDS)
     assert lines[1] == f"index {n_builtin} {n_builtin} True {n_builtin + 1}"
+
+
+def test_the_same_definition_imported_twice_registers_once():
+    """A kind's module imported a second time under another name (a script that numba's cache
+    loader imports by name, say) registers nothing new; another definition is still refused."""
+    import importlib.util
+
+    before = registered_kinds()
+    spec = importlib.util.spec_from_file_location(
+        "custom_surface_again", EXAMPLES / "custom_surface.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert registered_kinds() == before
+    assert module.ELLIPSOID is surface_kind("ellipsoid")
+    sphere = surface_kind("sphere")
+    with pytest.raises(InvalidConstraint, match="already registered"):
+        register_surface(
+            "ellipsoid", rows=1, evaluate=sphere.evaluate, keys=sphere.keys,
+            params=sphere.params, draw=sphere.draw,
+        )  # fmt: skip

@@ -1,4 +1,4 @@
-"""The paper's 2-DOF arm (Section V) realised as a URDF (DESIGN §5), against closed forms."""
+"""The paper's 2-DOF arm (Section V) realised as a URDF (conventions §5), against closed forms."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ L1 = L2 = 1.0
 
 
 def closed_form(q, v, a=A0, b=B0, c=C0, g=G):
-    """DESIGN §5 in Pinocchio order (shoulder, elbow), C the Christoffel matrix."""
+    """conventions §5 in Pinocchio order (shoulder, elbow), C the Christoffel matrix."""
     qs, qe = q
     vs, ve = v
     ce, se = np.cos(qe), np.sin(qe)

@@ -40,7 +40,7 @@ from constrained_control.robot import MAX_DEPTH, MAX_LINKS, Robot, robot_from_ur
 from constrained_control.spec import MAX_SPEC_NESTING, read_spec, validate_spec
 from constrained_control.viz.replay import write_replay_html
 
-from conftest import ROBOTS
+from conftest import ROBOTS, stderr_lines
 
 REPO = Path(__file__).resolve().parents[1]
 TWO_LINK = ROBOTS / "two_link" / "two_link.urdf"
@@ -757,7 +757,7 @@ def test_cli_hostile_mesh_exits_2_with_one_error_line(tmp_path: Path, command: s
         env={**os.environ, "PYTHONPATH": str(REPO / "src")},
     )
     assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.splitlines()
+    lines = stderr_lines(proc.stderr)
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
     assert "'/etc/passwd'" in lines[0] and "tri.dae" in lines[0]
     assert "root:x:0:0" not in proc.stdout + proc.stderr

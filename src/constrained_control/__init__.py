@@ -1,6 +1,6 @@
 """constrained-control: robot manipulators held to a surface or curve.
 
-Pipeline (DESIGN §1): :mod:`~constrained_control.robot` (URDF → Pinocchio model) →
+Pipeline (conventions §1): :mod:`~constrained_control.robot` (URDF → Pinocchio model) →
 :mod:`~constrained_control.constraint` (Φ, J, γ) → :mod:`~constrained_control.reduced`
 (partition, Ω, T2, reduced dynamics eqs. 9–10) → :mod:`~constrained_control.control` (the
 paper's controller) → :mod:`~constrained_control.simulation` (the truth plant and the sampled

@@ -32,15 +32,27 @@ def cache_dir() -> Path:
 
 
 def sources_digest() -> str:
-    """sha256 of the package's Python sources (what the compiled code is built from)."""
-    import hashlib
+    """sha256 of what the compiled code is built from: every package module that defines
+    numba functions, and numba's and Python's versions (editing any other module, a CLI or a
+    docstring of a plain class, changes nothing compiled and keeps the cache). Computed once
+    per process."""
+    if not _DIGEST:
+        import hashlib
+        import sys
+        from importlib.metadata import version
 
-    h = hashlib.sha256()
-    package = Path(__file__).resolve().parent
-    for path in sorted(package.rglob("*.py")):
-        h.update(str(path.relative_to(package)).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()
+        h = hashlib.sha256(f"numba {version('numba')} python {sys.version}".encode())
+        package = Path(__file__).resolve().parent
+        for path in sorted(package.rglob("*.py")):
+            text = path.read_bytes()
+            if b"njit" in text:
+                h.update(str(path.relative_to(package)).encode())
+                h.update(text)
+        _DIGEST.append(h.hexdigest())
+    return _DIGEST[0]
+
+
+_DIGEST: list[str] = []
 
 
 def configure_numba_cache() -> None:
@@ -51,7 +63,8 @@ def configure_numba_cache() -> None:
     of the package's sources: numba invalidates a cached function when its own file changes,
     not when a function it calls from another file does, so a folder per source version is
     what keeps stale machine code from ever being loaded. Older folders are removed (the
-    three most recent are kept).
+    six most recently used are kept, so that a few checkouts of different versions on one
+    machine do not evict each other's).
     """
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
@@ -67,7 +80,7 @@ def configure_numba_cache() -> None:
         config.CACHE_DIR = target  # type: ignore[attr-defined]
 
 
-def _prune(base: Path, keep: str, count: int = 3) -> None:
+def _prune(base: Path, keep: str, count: int = 6) -> None:
     """Remove all but the ``count`` most recently used digest folders under ``base``."""
     import shutil
 

@@ -30,11 +30,10 @@ import threading
 from pathlib import Path
 from types import ModuleType
 
-import numba
 from numba.core import config as numba_config
 
 from . import surfaces
-from ._cache import cache_dir
+from ._cache import cache_dir, sources_digest
 
 __all__ = ["cache_dir", "loop"]
 
@@ -43,21 +42,6 @@ _TEMPLATE = _PACKAGE / "fused.py"
 _LOCK = threading.Lock()
 _LOADED: dict[int, ModuleType] = {}
 _ANNOUNCED = [False]
-
-
-def _package_sources() -> str:
-    """sha256 of every package module that defines compiled code (and the versions)."""
-    h = hashlib.sha256()
-    h.update(f"numba {numba.__version__} python {sys.version}".encode())
-    for path in sorted(_PACKAGE.rglob("*.py")):
-        text = path.read_bytes()
-        if b"njit" in text:
-            h.update(str(path.relative_to(_PACKAGE)).encode())
-            h.update(text)
-    return h.hexdigest()
-
-
-_SOURCES_DIGEST: list[str] = []
 
 
 def _binding(kinds: tuple[surfaces.SurfaceKind, ...]) -> str:
@@ -92,26 +76,30 @@ def _write_atomically(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def announce_compilation(where: Path) -> None:
+def announce_compilation(where: Path, cold: list[str]) -> None:
     """Say once per process, on standard error, that the loop is being compiled."""
     if _ANNOUNCED[0]:
         return
     _ANNOUNCED[0] = True
     print(
-        "constrained-control: compiling the control loop for this machine (once; about "
-        f"20-40 s; cached in {where})",
+        f"constrained-control: compiling the control loop for this machine ({len(cold)} "
+        f"kernel{'s' * (len(cold) != 1)}, once: up to a few minutes; cached in {where})",
         file=sys.stderr,
         flush=True,
     )
 
 
-def is_cold(module: ModuleType, name: str) -> bool:
-    """Whether numba has no cached machine code for ``module.name`` yet."""
+def cold_kernels(module: ModuleType) -> list[str]:
+    """The module's entry points with no cached machine code yet (none when uncacheable:
+    then everything is compiled in each process)."""
     path = Path(module.__file__ or "")
     cache_dir_ = getattr(numba_config, "CACHE_DIR", "")
-    cache = Path(cache_dir_) if cache_dir_ else path.parent
-    pattern = f"{path.stem}.{name}-*.nbi"
-    return not any(cache.rglob(pattern)) if cache.exists() else True
+    cache = Path(cache_dir_) if cache_dir_ else path.parent / "__pycache__"
+    names = list(getattr(module, "ENTRY_POINTS", ()))
+    if not cache.exists():
+        return names
+    found = {p.name.split(".")[1].split("-")[0] for p in cache.rglob(f"{path.stem}.*.nbi")}
+    return [n for n in names if n not in found]
 
 
 def loop() -> ModuleType:
@@ -125,10 +113,8 @@ def loop() -> ModuleType:
         if mod is not None:
             return mod
         kinds = surfaces.registered_kinds()
-        if not _SOURCES_DIGEST:
-            _SOURCES_DIGEST.append(_package_sources())
         cacheable = all(k.source_digest for k in kinds)
-        h = hashlib.sha256(_SOURCES_DIGEST[0].encode())
+        h = hashlib.sha256(sources_digest().encode())
         for k in kinds:
             h.update(f"{k.index}:{k.name}:{k.rows}:{k.source_digest}".encode())
             h.update(getattr(k.evaluate, "__qualname__", "").encode())
@@ -154,5 +140,8 @@ def loop() -> ModuleType:
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
         mod.__cc_cacheable__ = cacheable  # type: ignore[attr-defined]
+        cold = cold_kernels(mod) if cacheable else list(getattr(mod, "ENTRY_POINTS", ()))
+        if cold:
+            announce_compilation(cache_dir(), cold)
         _LOADED[version] = mod
         return mod

@@ -3,7 +3,7 @@ r"""Constraint layer: holonomic constraints Φ(q) = 0 on points of robot frames.
 Each constraint holds one point of one frame — its origin, or a tool point ``offset`` in the
 frame's own axes — on a surface h(p) = 0 of a registered kind
 (:mod:`constrained_control.surfaces`), every row a **signed distance in metres with a
-unit-length gradient** (DESIGN §2). The Lagrange multiplier λ of a row is then the force [N]
+unit-length gradient** (conventions §2). The Lagrange multiplier λ of a row is then the force [N]
 that the surface exerts on the robot along that row's normal. Constraints stack their rows in
 order.
 
@@ -274,14 +274,17 @@ def frame_point(mode, c, v, H4, J6, dJ6, A6, V6, offset, cw):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def joint_point(c, v, oMi_p, oMi_R, v6, a6, Jw, support, local_point, cw):
+def joint_point(c, v, oMi_p, oMi_R, v6, a6, g, Jw, support, local_point, cw):
     r"""Kinematics of constraint c's point from its parent joint's kinematics (truth plant).
 
-    From ``pin.computeAllTerms``: the joint placement (``oMi_p`` (3k,), ``oMi_R`` (3k, 3)),
-    its local spatial velocity and bias acceleration at q̈ = 0 (``v6``, ``a6`` (6k,):
-    linear then angular, joint axes), and the world joint Jacobians ``Jw`` (6, n, Pinocchio's
-    WORLD convention: the linear rows are the velocity of the body point at the world
-    origin). With the point at :math:`r` in the joint's frame, :math:`p = p_i + R_i r`:
+    From ``pin.crba(q, WORLD)`` and ``pin.nonLinearEffects(q, v)``: the joint placement
+    (``oMi_p`` (3k,), ``oMi_R`` (3k, 3)), its local spatial velocity and its bias acceleration
+    at q̈ = 0 *with gravity* (``v6``, ``a6`` (6k,): Pinocchio's ``data.v``, ``data.a_gf``,
+    linear then angular, joint axes; gravity g (3,) [m/s²] is taken back out:
+    :math:`a = a_{gf} + R_i^\top g` for the linear part), and the world joint Jacobians
+    ``Jw`` (6, n, Pinocchio's WORLD convention: the linear rows are the velocity of the body
+    point at the world origin). With the point at :math:`r` in the joint's frame,
+    :math:`p = p_i + R_i r`:
 
     .. math::
 
@@ -319,7 +322,13 @@ def joint_point(c, v, oMi_p, oMi_R, v6, a6, Jw, support, local_point, cw):
     u0, u1, u2 = v6[b6] + x0, v6[b6 + 1] + x1, v6[b6 + 2] + x2  # local velocity of the point
     y0, y1, y2 = _cross(a6[b6 + 3], a6[b6 + 4], a6[b6 + 5], rl0, rl1, rl2)
     z0, z1, z2 = _cross(vw0, vw1, vw2, u0, u1, u2)
-    l0, l1, l2 = a6[b6] + y0 + z0, a6[b6 + 1] + y1 + z1, a6[b6 + 2] + y2 + z2
+    # a = a_gf + R_iᵀ g: the bias acceleration without gravity, joint axes
+    g0 = oMi_R[b3, 0] * g[0] + oMi_R[b3 + 1, 0] * g[1] + oMi_R[b3 + 2, 0] * g[2]
+    g1 = oMi_R[b3, 1] * g[0] + oMi_R[b3 + 1, 1] * g[1] + oMi_R[b3 + 2, 1] * g[2]
+    g2 = oMi_R[b3, 2] * g[0] + oMi_R[b3 + 1, 2] * g[1] + oMi_R[b3 + 2, 2] * g[2]
+    l0 = a6[b6] + g0 + y0 + z0
+    l1 = a6[b6 + 1] + g1 + y1 + z1
+    l2 = a6[b6 + 2] + g2 + y2 + z2
     for i in range(3):
         cw.acc[i] = oMi_R[b3 + i, 0] * l0 + oMi_R[b3 + i, 1] * l1 + oMi_R[b3 + i, 2] * l2
 

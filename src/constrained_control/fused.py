@@ -65,9 +65,23 @@ from constrained_control.simulation.plant import (
     constrained_acceleration,
     plant_layout,
     rk4_stage,
+    start_step,
     total_torque,
 )
 from constrained_control.trajectory import sample_force, sample_motion
+
+#: The entry points (what compiled.loop checks for cached machine code).
+ENTRY_POINTS = (
+    "constraint_rows",
+    "reduced_terms",
+    "newton_terms",
+    "reduced_forward",
+    "controller_terms",
+    "controller_newton",
+    "controller_torque",
+    "plant_stage",
+    "plant_reuse",
+)
 
 #: Plain-int copies of the statuses (a returned IntEnum member would be boxed through pickle).
 OK = int(KernelStatus.OK)
@@ -99,11 +113,11 @@ def stack_frame_rows(mode, v, H4, J6, dJ6, A6, V6, cm, cw):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def stack_joint_rows(v, oMi_p, oMi_R, v6, a6, Jw, cm, cw):
+def stack_joint_rows(v, oMi_p, oMi_R, v6, a6, g, Jw, cm, cw):
     """The rows of every constraint from the parent joints' kinematics (truth plant):
     Φ, J, γ and the normals (MODE_DYNAMICS). Returns -1 or the failing constraint."""
     for c in range(cm.kinds.shape[0]):
-        joint_point(c, v, oMi_p, oMi_R, v6, a6, Jw, cm.support[c], cm.local_point[c], cw)
+        joint_point(c, v, oMi_p, oMi_R, v6, a6, g, Jw, cm.support[c], cm.local_point[c], cw)
         if not surface_rows(cm.kinds[c], cm.prm[c], cw.p, cw.pdot, cw.h, cw.N, cw.H):
             cw.scratch[7] = c
             return c
@@ -320,29 +334,35 @@ def controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w):
 
 # ----------------------------------------------------------------------------- truth plant
 @njit(**KERNEL)
-def plant_stage(mode, t, v, tau, h, oMi_p, oMi_R, v6, a6, Jw, M, nle, ci, cf, w):
-    """One evaluation of the truth plant after ``pin.computeAllTerms`` at (q, v): Φ, J, γ
-    from the joint kinematics, the Baumgarte drift, τ + p(t), q̈ and λ (KKT); ``mode`` 1–4
-    then takes RK4 stage ``mode`` of step h (0: evaluation only)."""
+def plant_stage(mode, t, q, v, tau, h, oMi_p, oMi_R, v6, a6, Jw, M, nle, ci, cf, w):
+    """One evaluation of the truth plant after ``pin.crba(q, WORLD)`` and
+    ``pin.nonLinearEffects(q, v)``: Φ, J, γ from the joint kinematics, the Baumgarte drift,
+    τ + p(t), q̈ and λ (KKT); then ``mode`` 1–4 takes RK4 stage ``mode`` of step h (mode 1
+    first makes (q, v) the step's start) and 0 evaluates only."""
     a, _, _, _ = plant_layout(ci, cf, w)
-    if stack_joint_rows(v, oMi_p, oMi_R, v6, a6, Jw, a.cm, a.cw) >= 0:
+    pw = a.pw
+    if mode == 1:
+        start_step(q, v, pw)
+    if stack_joint_rows(v, oMi_p, oMi_R, v6, a6, a.pc.gravity, Jw, a.cm, a.cw) >= 0:
         return SINGULAR_POINT
-    baumgarte_drift(v, a.pc, a.cw, a.pw)
-    total_torque(t, tau, a.pc, a.pw)
-    if not constrained_acceleration(M, nle, a.pw.total, a.cw.J, a.pw.drift, a.pw):
+    baumgarte_drift(v, a.pc, a.cw, pw)
+    total_torque(t, tau, a.pc, pw)
+    if not constrained_acceleration(M, nle, pw.total, a.cw.J, pw.drift, pw):
         return NON_FINITE
     if mode >= 1:
-        rk4_stage(mode, h, a.pw)
+        rk4_stage(mode, h, pw)
     return OK
 
 
 @njit(**KERNEL)
-def plant_reuse(t, tau, h, M, nle, ci, cf, w):
-    """RK4 stage 1 at the state of the last evaluation: its M, C q̇ + G, J and γ_B with the
-    new τ + p(t)."""
+def plant_reuse(t, q, v, tau, h, M, nle, ci, cf, w):
+    """RK4 stage 1 at the state of the last evaluation, (q, v): its M, C q̇ + G, J and γ_B with
+    the new τ + p(t)."""
     a, _, _, _ = plant_layout(ci, cf, w)
-    total_torque(t, tau, a.pc, a.pw)
-    if not constrained_acceleration(M, nle, a.pw.total, a.cw.J, a.pw.drift, a.pw):
+    pw = a.pw
+    start_step(q, v, pw)
+    total_torque(t, tau, a.pc, pw)
+    if not constrained_acceleration(M, nle, pw.total, a.cw.J, pw.drift, pw):
         return NON_FINITE
-    rk4_stage(1, h, a.pw)
+    rk4_stage(1, h, pw)
     return OK

@@ -19,7 +19,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import types
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic, overload
+from numba.np.arrayobj import make_array, populate_array
 
 __all__ = ["KERNEL", "Packed", "allocate", "take", "take2"]
 
@@ -100,13 +103,64 @@ def allocate(
     return Packed(ci, cf, None, views)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def take(buf, o, size):
+def take(buf: np.ndarray, o: int, size: int) -> tuple[np.ndarray, int]:
     """(buf[o : o + size], o + size): the next 1-D view of a flat array."""
     return buf[o : o + size], o + size
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def take2(buf, o, rows, cols):
+def take2(buf: np.ndarray, o: int, rows: int, cols: int) -> tuple[np.ndarray, int]:
     """(buf[o : o + rows·cols] as (rows, cols), o + rows·cols): the next 2-D view."""
     return buf[o : o + rows * cols].reshape((rows, cols)), o + rows * cols
+
+
+# In compiled code, take and take2 build the view's array structure directly: the same view
+# (data pointer, shape, strides, and the parent's memory-info when reference counting is on),
+# without the slice normalisation and reshape checks that cost ~5 ns a view, ~0.7 µs for a
+# kernel's ~120 views. The offsets come from the same layout function that sized the arrays,
+# so every view lies inside its array (allocate() checks the sizes).
+@intrinsic
+def _view(typingctx, buf, o, rows, cols):
+    ndim = 1 if isinstance(rows, types.NoneType) else 2
+    ret = types.Array(buf.dtype, ndim, "C")
+
+    def codegen(context, builder, sig, args):
+        aryty = sig.args[0]
+        src = make_array(aryty)(context, builder, value=args[0])
+        dst = make_array(sig.return_type)(context, builder)
+        itemsize = context.get_abi_sizeof(context.get_data_type(aryty.dtype))
+        intp = context.get_value_type(types.intp)
+        data = builder.gep(src.data, [args[1]])
+        if ndim == 1:
+            shape = [args[3]]
+            strides = [intp(itemsize)]
+        else:
+            shape = [args[2], args[3]]
+            strides = [builder.mul(args[3], intp(itemsize)), intp(itemsize)]
+        populate_array(
+            dst,
+            data=data,
+            shape=shape,
+            strides=strides,
+            itemsize=intp(itemsize),
+            meminfo=src.meminfo,
+            parent=src.parent,
+        )
+        return impl_ret_borrowed(context, builder, sig.return_type, dst._getvalue())
+
+    return ret(buf, o, rows, cols), codegen
+
+
+@overload(take)
+def _take_compiled(buf, o, size):
+    def impl(buf, o, size):
+        return _view(buf, o, None, size), o + size  # type: ignore[call-arg]
+
+    return impl
+
+
+@overload(take2)
+def _take2_compiled(buf, o, rows, cols):
+    def impl(buf, o, rows, cols):
+        return _view(buf, o, rows, cols), o + rows * cols  # type: ignore[call-arg]
+
+    return impl

@@ -1,4 +1,4 @@
-r"""Reduced dynamics on the constraint manifold (McClamroch–Wang; paper §II, DESIGN §3).
+r"""Reduced dynamics on the constraint manifold (McClamroch–Wang; paper §II, conventions §3).
 
 The joint vector is split into m *force coordinates* q1 and p = n − m *position coordinates*
 q2 so that J1 = ∂Φ/∂q1 (m × m) is well conditioned. On the manifold q1 = Ω(q2) (eq. 2),
@@ -211,7 +211,7 @@ def invert_small(A, out, W):
     singular.
 
     ``np.linalg`` costs ~10–25 µs a call on tiny matrices, more than Pinocchio's whole
-    dynamics (DESIGN §6); these cost well under a microsecond compiled.
+    dynamics (conventions §8); these cost well under a microsecond compiled.
     """
     n = A.shape[0]
     if n == 1:
@@ -558,7 +558,7 @@ class ReducedTerms:
     def __init__(
         self,
         buf: np.ndarray,
-        places: dict[str, tuple[int, tuple[int, ...]]],
+        places: dict[str, tuple[int, int, tuple[int, ...]]],
         partition: Partition,
         constraint: ConstraintTerms,
     ) -> None:
@@ -573,9 +573,8 @@ class ReducedTerms:
         places = object.__getattribute__(self, "_places")
         if name not in places:
             raise AttributeError(name)
-        offset, shape = places[name]
-        size = int(np.prod(shape))
-        return object.__getattribute__(self, "_buf")[offset : offset + size].reshape(shape)
+        offset, end, shape = places[name]
+        return object.__getattribute__(self, "_buf")[offset:end].reshape(shape)
 
     def __repr__(self) -> str:
         return (
@@ -993,9 +992,9 @@ class ReducedDynamics:
 
     def _terms(self) -> ReducedTerms:
         buf = self._w.copy()
-        cw = {name: _view(buf, *place) for name, place in self._cw_places.items()}
+        cw = self._cw_places
         ct = ConstraintTerms(
-            cw["phi"], cw["J"], cw["Jdot"], cw["gamma"], cw["points"], cw["normals"]
+            *(buf[o:e].reshape(shape) for o, e, shape in (cw[n] for n in _CONSTRAINT_TERMS))
         )
         part = self._partition
         assert part is not None
@@ -1058,19 +1057,19 @@ def singular_partition_error(cond: float, force_names: Sequence[str]) -> Singula
     )
 
 
-def _places(w: np.ndarray, views: Any) -> dict[str, tuple[int, tuple[int, ...]]]:
-    """Offset (in floats) and shape of each named view into w."""
+def _places(w: np.ndarray, views: Any) -> dict[str, tuple[int, int, tuple[int, ...]]]:
+    """First and past-the-end offsets (in floats) and shape of each named view into w."""
     base = w.__array_interface__["data"][0]
     out = {}
     for name, arr in zip(views._fields, views, strict=True):
         if isinstance(arr, np.ndarray):
-            out[name] = ((arr.__array_interface__["data"][0] - base) // 8, arr.shape)
+            start = (arr.__array_interface__["data"][0] - base) // 8
+            out[name] = (start, start + arr.size, arr.shape)
     return out
 
 
-def _view(buf: np.ndarray, offset: int, shape: tuple[int, ...]) -> np.ndarray:
-    size = int(np.prod(shape))
-    return buf[offset : offset + size].reshape(shape)
+#: The fields of ConstraintWork that make a ConstraintTerms, in its order.
+_CONSTRAINT_TERMS = ("phi", "J", "Jdot", "gamma", "points", "normals")
 
 
 class RepartitionWarning(UserWarning):

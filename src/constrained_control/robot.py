@@ -1,6 +1,6 @@
 """Robot layer: a URDF (or an example-robot-data robot) as a Pinocchio model.
 
-First box of the pipeline (DESIGN §1). :func:`load_robot` reads and checks the URDF,
+First box of the pipeline (conventions §1). :func:`load_robot` reads and checks the URDF,
 builds the kinematic/dynamic :class:`pinocchio.Model`, locks the requested joints,
 applies a gravity override and keeps what is needed to build the visual and collision
 geometry later (for rendering). Only models with ``nq == nv`` (revolute and prismatic
@@ -84,7 +84,7 @@ def example_robots_dir() -> Path:
     """Return the ``robots`` folder shipped by the installed ``example-robot-data`` wheel.
 
     Found through the package metadata, so the (version-pinning) loaders package is not
-    needed (DESIGN §6).
+    needed (conventions §8).
 
     Raises:
         RobotLoadError: When example-robot-data is not installed.

@@ -232,7 +232,7 @@ class PayloadSpec(BaseModel):
 
 
 class TwoLinkSpec(BaseModel):
-    """``[plant.two_link]``: the paper's (a, b, c) for the two-link arm (DESIGN §5)."""
+    """``[plant.two_link]``: the paper's (a, b, c) for the two-link arm (conventions §5)."""
 
     model_config = _CONFIG
     a: PositiveFloat

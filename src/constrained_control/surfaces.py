@@ -1,7 +1,7 @@
 r"""Surface kinds: the one place where a surface's geometry is written.
 
 A constraint holds a point p of a robot frame on a surface. A **surface kind** says, as compiled
-functions of that point, what its rows are (DESIGN §2 conventions):
+functions of that point, what its rows are (conventions §2):
 
 .. math::
 
@@ -202,7 +202,8 @@ def register_surface(
         linear: True when H is identically zero.
         singular: Name of the place where ``evaluate`` returns False (for error messages).
         replace: Allow re-registering an existing name (it keeps its index); otherwise a
-            duplicate name is refused.
+            duplicate name is refused — unless it is the same function from the same file
+            (a module imported twice), which returns the registered kind unchanged.
         check: Compile ``evaluate`` once now, the way the control loop will (without
             numba's reference-counted memory), so that a function the loop cannot run —
             one that allocates arrays, say ``d = p - c`` on arrays — is refused here with a
@@ -220,19 +221,30 @@ def register_surface(
         raise InvalidConstraint(f"surface kind {name!r}: rows must be 1, 2 or 3, got {rows!r}")
     if not (isinstance(keys, type) and issubclass(keys, SurfaceKeys)):
         raise InvalidConstraint(f"surface kind {name!r}: keys must subclass SurfaceKeys")
-    if not hasattr(evaluate, "py_func"):
+    from numba.core import config as numba_config
+
+    # NUMBA_DISABLE_JIT=1 (the mutation check): njit returns the Python function itself.
+    interpreted = bool(getattr(numba_config, "DISABLE_JIT", False))
+    if not (hasattr(evaluate, "py_func") or (interpreted and callable(evaluate))):
         raise InvalidConstraint(
             f"surface kind {name!r}: evaluate must be a numba @njit function (it runs inside "
             "the compiled control loop)"
         )
     import hashlib
 
-    if check:
-        _check_compiles(name, evaluate)
     src = _function_source(evaluate)
     digest = hashlib.sha256((src or "").encode()).hexdigest() if src is not None else ""
+    same = _BY_NAME.get(name)
+    if same is not None and not replace and _same_definition(same, evaluate, rows, digest):
+        return same  # the same file registering the same function again (see below)
+    if check and not interpreted:
+        _check_compiles(name, evaluate)
     with _LOCK:
         old = _BY_NAME.get(name)
+        if old is not None and not replace and _same_definition(old, evaluate, rows, digest):
+            # The same file registering the same function again: a module imported twice
+            # (run as a script and imported by name, say when numba loads its cached code).
+            return old
         if old is not None and not replace:
             raise InvalidConstraint(
                 f"surface kind {name!r} is already registered; pass replace=True to redefine it"
@@ -248,6 +260,13 @@ def register_surface(
         _BY_NAME[name] = kind
         _VERSION[0] += 1
     return kind
+
+
+def _same_definition(old: SurfaceKind, evaluate: Any, rows: int, digest: str) -> bool:
+    """Whether ``evaluate`` is the registered kind's function defined again by the same file."""
+    name = getattr(getattr(evaluate, "py_func", evaluate), "__qualname__", None)
+    was = getattr(getattr(old.evaluate, "py_func", old.evaluate), "__qualname__", None)
+    return bool(digest) and digest == old.source_digest and name == was and rows == old.rows
 
 
 def _check_compiles(name: str, evaluate: Any) -> None:

@@ -3,7 +3,7 @@ r"""Independent checks of the reduced model, used by ``inspect`` and by the test
 Nothing here is on a control path: these functions recompute what
 :mod:`constrained_control.reduced` derives, by other means.
 
-- :func:`solve_kkt`: full-space constrained dynamics (DESIGN §3)
+- :func:`solve_kkt`: full-space constrained dynamics (conventions §3)
 
   .. math::
 

@@ -49,6 +49,7 @@ import pinocchio as pin
 from numba import njit
 
 from ..constraint import (
+    _LWA,
     ConstraintModelArrays,
     ConstraintWork,
     FrameInputs,
@@ -89,8 +90,14 @@ __all__ = [
 
 #: Laws of the fused step (``ControllerConstants.flags[0]``).
 LAW_MNIF, LAW_COMPUTED_TORQUE = 0, 1
-#: Tolerance [m] on ‖Φ(Ω(x2d))‖∞ for the desired configuration of the feed-forward.
-OMEGA_TOL = 1e-11
+#: Tolerance [m] on ‖Φ(Ω(x2d))‖∞ for the desired configuration of the feed-forward. Ω(x2d)
+#: only enters G1*(x2d) = G(Ω(x2d))[q1]: 1e-9 m moves it by ‖∂G/∂q‖·1e-9 ≈ 1e-8 N m on these
+#: arms, and it lets the cubic extrapolation of the previous ticks' solutions pass without a
+#: Newton step (a tighter bound would be met only by stepping every other tick, the
+#: extrapolation amplifying the accepted residuals ~15 times).
+OMEGA_TOL = 1e-9
+#: Solutions Ω(x2d) kept from previous ticks to extrapolate the next one (cubic).
+HISTORY = 4
 #: Ticks between two evaluations of λmin(M2*) for the chattering prediction.
 EIG_PERIOD = 50
 
@@ -170,7 +177,7 @@ class ControllerWork(NamedTuple):
             γ(q, v_d).
         vd, ad, qdd_cmd, qd, tau: (n,) v_d = T2 ẋ2d, T2 ẍ2d, the commanded q̈ (for the
             regressor), Ω(x2d) (the Newton iterate) and τ.
-        history: (3, n) Ω(x2d) of the last three ticks (newest first); history_t (3,) times.
+        history: (HISTORY, n) Ω(x2d) of the last ticks (newest first); history_t their times.
         V, rho, width, m2_min, chattering_time, steps, history_count: (1,) each; the
             chattering time is −1 until predicted.
         J1d, J1dinv: (m, m) J1 at Ω(x2d) and its inverse (the Newton iteration's).
@@ -301,8 +308,8 @@ def controller_work(w, ow, n, m, p):
     qdd_cmd, ow = take(w, ow, n)
     qd, ow = take(w, ow, n)
     tau, ow = take(w, ow, n)
-    history, ow = take2(w, ow, 3, n)
-    history_t, ow = take(w, ow, 3)
+    history, ow = take2(w, ow, HISTORY, n)
+    history_t, ow = take(w, ow, HISTORY)
     V, ow = take(w, ow, 1)
     rho, ow = take(w, ow, 1)
     width, ow = take(w, ow, 1)
@@ -450,49 +457,64 @@ def assemble_torque(rw, part, ctl, tau2, alpha):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def predict_desired_configuration(t, q, part, rw, ctl):
-    r"""A first guess of Ω(x2d(t)) into ``ctl.qd``: q2 = x2d and q1 extrapolated from the
-    previous ticks' solutions (quadratic with three, linear with two, at equal steps), else
-    the first-order guess :math:`q_1 + \partial\Omega/\partial q_2\,(x_{2d} - x_2)`."""
+    r"""A first guess of Ω(x2d(t)) into ``ctl.qd``: q2 = x2d, and q1 from the solutions of
+    the previous ticks.
+
+    At the time of the newest solution, that solution; at equal steps after k ≥ 2 of them,
+    the polynomial extrapolation of degree k − 1 (k ≤ :data:`HISTORY`: cubic, error
+    O(Δt⁴ q⁗) ≈ 1e-12 rad at 1 kHz); otherwise the first-order guess
+    :math:`q_1 + \partial\Omega/\partial q_2\,(x_{2d} - x_2)` at the measured state.
+    """
     n = q.shape[0]
     m, p = part.f_idx.shape[0], part.p_idx.shape[0]
     count = int(ctl.history_count[0])
     ht = ctl.history_t
-    dt0 = t - ht[0]
-    regular = count >= 2 and dt0 > 0.0 and abs((ht[0] - ht[1]) - dt0) <= 1e-9 * (1.0 + dt0)
-    regular3 = regular and count >= 3 and abs((ht[1] - ht[2]) - dt0) <= 1e-9 * (1.0 + dt0)
     for i in range(n):
         ctl.qd[i] = q[i]
-    if regular3:
+    if count >= 1 and t == ht[0]:
         for i in range(m):
-            f = part.f_idx[i]
-            ctl.qd[f] = 3.0 * ctl.history[0, f] - 3.0 * ctl.history[1, f] + ctl.history[2, f]
-    elif regular:
-        for i in range(m):
-            f = part.f_idx[i]
-            ctl.qd[f] = 2.0 * ctl.history[0, f] - ctl.history[1, f]
+            ctl.qd[part.f_idx[i]] = ctl.history[0, part.f_idx[i]]
     else:
-        for i in range(m):
-            f = part.f_idx[i]
-            acc = 0.0
-            for j in range(p):
-                acc += rw.T2[f, j] * (ctl.x2d[j] - q[part.p_idx[j]])
-            ctl.qd[f] = q[f] + acc
+        # how many of the newest solutions are equally spaced, one step apart from t
+        dt0 = t - ht[0]
+        k = 1 if count >= 1 and dt0 > 0.0 else 0
+        while k < count and abs((ht[k - 1] - ht[k]) - dt0) <= 1e-9 * (1.0 + dt0):
+            k += 1
+        if k >= 2:
+            # Newton's backward extrapolation: coefficients (-1)^(j+1) C(k, j+1), j = 0..k-1
+            for i in range(m):
+                f = part.f_idx[i]
+                acc = 0.0
+                c = 1.0
+                for j in range(k):
+                    c = c * (k - j) / (j + 1)  # C(k, j + 1)
+                    acc += (c if j % 2 == 0 else -c) * ctl.history[j, f]
+                ctl.qd[f] = acc
+        else:
+            for i in range(m):
+                f = part.f_idx[i]
+                acc = 0.0
+                for j in range(p):
+                    acc += rw.T2[f, j] * (ctl.x2d[j] - q[part.p_idx[j]])
+                ctl.qd[f] = q[f] + acc
     for j in range(p):
         ctl.qd[part.p_idx[j]] = ctl.x2d[j]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def remember_desired_configuration(t, ctl):
-    """Push the converged Ω(x2d(t)) into the history (newest first)."""
+    """Keep the converged Ω(x2d(t)) as the newest solution (a repeated time replaces it)."""
     n = ctl.qd.shape[0]
-    for r in range(2, 0, -1):
-        ctl.history_t[r] = ctl.history_t[r - 1]
-        for i in range(n):
-            ctl.history[r, i] = ctl.history[r - 1, i]
+    H = ctl.history.shape[0]
+    if not (ctl.history_count[0] >= 1.0 and t == ctl.history_t[0]):
+        for r in range(H - 1, 0, -1):
+            ctl.history_t[r] = ctl.history_t[r - 1]
+            for i in range(n):
+                ctl.history[r, i] = ctl.history[r - 1, i]
+        ctl.history_count[0] = min(ctl.history_count[0] + 1.0, float(H))
     ctl.history_t[0] = t
     for i in range(n):
         ctl.history[0, i] = ctl.qd[i]
-    ctl.history_count[0] = min(ctl.history_count[0] + 1.0, 3.0)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -648,7 +670,16 @@ class _FusedStep:
         self._Ydummy = np.zeros((n, max(nth, 1)))
         self._shape = (n,)
         self._mshape = (m,)
+        # V, rho and width are consecutive in the work array: read them in one call
+        ctl = a.ctl
+        work = packed.w
+        assert work is not None
+        base = work.__array_interface__["data"][0]
+        at = (ctl.V.__array_interface__["data"][0] - base) // 8
+        self._outputs = work[at : at + 3]
+        assert self._outputs.base is not None and np.shares_memory(self._outputs, ctl.width)
         self._ready = True
+        self._compute = self._make_compute()
 
     def reset(self, q0: np.ndarray) -> None:
         """Zero the controller's state (force integral, Ω history, chattering) and freeze the
@@ -665,6 +696,12 @@ class _FusedStep:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ChatteringWarning)
             self.step(0.0, q0, v0, lam)
+            if self._ready:  # once more, through the Newton iteration for Ω (tolerance 0)
+                self._a.cc.omega_tol[0] = 0.0
+                try:
+                    self.step(0.0, q0, v0, lam)
+                finally:
+                    self._a.cc.omega_tol[0] = OMEGA_TOL
         self.reset(q0)
 
     @property
@@ -678,80 +715,126 @@ class _FusedStep:
         """Torques for the measured state (q, v) and multipliers λ at time t [s]."""
         if not self._ready:  # step before reset: choose and freeze the partition here
             self.reset(np.asarray(q, dtype=float))
-        self.compute_torque(t, q, v, lam)
+        self._compute(t, q, v, lam)
         ctl = self._a.ctl
-        robust = self._robust is not None
-        return ControlStep(
-            ctl.tau.copy(),
-            ctl.x2d.copy(),
-            ctl.lam_d.copy(),
-            float(ctl.V[0]),
-            float(ctl.rho[0]) if robust else 0.0,
-            float(ctl.width[0]) if robust else math.nan,
-        )
+        V, rho, width = self._outputs.tolist()
+        if self._robust is None:
+            rho, width = 0.0, math.nan
+        return ControlStep(ctl.tau.copy(), ctl.x2d.copy(), ctl.lam_d.copy(), V, rho, width)
 
     def compute_torque(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> None:
         """The step without packaging its result (read it from :attr:`arrays`): for loops."""
-        if not (
-            type(q) is np.ndarray
-            and q.shape == self._shape
-            and q.dtype == np.float64
-            and type(v) is np.ndarray
-            and v.shape == self._shape
-            and v.dtype == np.float64
-            and q.flags.c_contiguous
-            and v.flags.c_contiguous
-        ):
-            q, v = check_state(self.dynamics.robot, q, v)
-        if type(lam) is not np.ndarray or lam.dtype != np.float64 or lam.shape != self._mshape:
-            lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), self._mshape))
-        model, data, k = self._model, self._data, self._kernels
-        fr, fd = self._frames_q, self._frames_d
+        if not self._ready:
+            self.reset(np.asarray(q, dtype=float))
+        self._compute(t, q, v, lam)
+
+    def _make_compute(self) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], None]:
+        """The step's Python part as a closure over everything it reads (local lookups only):
+        the state's checks, the Pinocchio calls and the two kernels."""
+        model, data = self._model, self._data
+        k = self._kernels
+        terms, torque = k.controller_terms, k.controller_torque
         pk = self._packed
         ci, cf, w = pk.ci, pk.cf, pk.w
         ctl = self._a.ctl
-        pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
-        M = pin.crba(model, data, q)
-        C = pin.computeCoriolisMatrix(model, data, q, v)
-        G = pin.computeGeneralizedGravity(model, data, q)
-        status = k.controller_terms(t, q, v, H4, J6, dJ6, M, C, G, ci, cf, w)
-        if status:
-            self._fail(status)
-        pin.forwardKinematics(model, data, q, ctl.vd, self._zero)
-        A6, V6 = fr.motions(data)
-        tau_d = pin.rnea(model, data, q, ctl.vd, ctl.ad)
-        Y = (
-            pin.computeJointTorqueRegressor(model, data, q, v, ctl.qdd_cmd)
-            if self._a.cc.flags[2]
-            else self._Ydummy
+        vd, ad, qdd_cmd, qd = ctl.vd, ctl.ad, ctl.qdd_cmd, ctl.qd
+        zero, Ydummy = self._zero, self._Ydummy
+        bound = bool(self._a.cc.flags[2])
+        robot = self.dynamics.robot
+        fr, fd = self._frames_q, self._frames_d
+        single = fr.single
+        fid = fr.frame_ids[0]
+        jac_tv, crba = pin.computeJointJacobiansTimeVariation, pin.crba
+        coriolis, gravity = pin.computeCoriolisMatrix, pin.computeGeneralizedGravity
+        fk, rnea, regressor = pin.forwardKinematics, pin.rnea, pin.computeJointTorqueRegressor
+        place, fjac, fdjac = (
+            pin.updateFramePlacement,
+            pin.getFrameJacobian,
+            pin.getFrameJacobianTimeVariation,
         )
+        facc, fvel, lwa = pin.getFrameClassicalAcceleration, pin.getFrameVelocity, _LWA
+        shape, mshape, f64, ndarray = self._shape, self._mshape, np.dtype(np.float64), np.ndarray
+        newton_needed = int(KernelStatus.NEWTON_NEEDED)
+        chattering = ctl.chattering_time
+        iterate = self._iterate_omega
+
+        def compute(t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> None:
+            if not (
+                type(q) is ndarray
+                and type(v) is ndarray
+                and q.dtype is f64
+                and v.dtype is f64
+                and q.shape == shape
+                and v.shape == shape
+                and q.flags.c_contiguous
+                and v.flags.c_contiguous
+            ):
+                q, v = check_state(robot, q, v)
+            if type(lam) is not ndarray or lam.dtype is not f64 or lam.shape != mshape:
+                lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), mshape))
+            jac_tv(model, data, q, v)
+            if single:
+                H4 = place(model, data, fid).homogeneous
+                J6 = fjac(model, data, fid, lwa)
+                dJ6 = fdjac(model, data, fid, lwa)
+            else:
+                H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
+            status = terms(
+                t, q, v, H4, J6, dJ6, crba(model, data, q), coriolis(model, data, q, v),
+                gravity(model, data, q), ci, cf, w,
+            )  # fmt: skip
+            if status:
+                self._fail(status)
+            fk(model, data, q, vd, zero)
+            if single:
+                A6 = facc(model, data, fid, lwa).vector
+                V6 = fvel(model, data, fid, lwa).vector
+            else:
+                A6, V6 = fr.motions(data)
+            tau_d = rnea(model, data, q, vd, ad)
+            Y = regressor(model, data, q, v, qdd_cmd) if bound else Ydummy
+            fk(model, data, qd)
+            Hd = place(model, data, fid).homogeneous if single else fd.placements(data)
+            G_d = gravity(model, data, qd)
+            status = torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w)
+            if status == newton_needed:
+                status = iterate(t, H4, A6, V6, tau_d, Y, lam)
+            if status:
+                self._fail(status)
+            if chattering[0] >= 0.0 and self.chattering_time is None:
+                self._warn_chattering(float(chattering[0]))
+
+        return compute
+
+    def _iterate_omega(self, t, H4, A6, V6, tau_d, Y, lam):
+        """Newton steps on Ω(x2d) when the predicted point misses the tolerance, then the
+        second kernel again; the readable damped Newton of ReducedDynamics as a last resort."""
+        model, data, k = self._model, self._data, self._kernels
+        fd = self._frames_d
+        pk = self._packed
+        ci, cf, w = pk.ci, pk.cf, pk.w
+        ctl = self._a.ctl
         qd = ctl.qd
         for _ in range(6):
+            pin.computeJointJacobians(model, data, qd)
+            status = k.controller_newton(fd.placements(data), fd.jacobians(data), ci, cf, w)
+            if status not in (KernelStatus.OK, KernelStatus.NEWTON_NEEDED):
+                return status
             pin.forwardKinematics(model, data, qd)
             Hd = fd.placements(data)
             G_d = pin.computeGeneralizedGravity(model, data, qd)
             status = k.controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w)
             if status != KernelStatus.NEWTON_NEEDED:
-                break
-            pin.computeJointJacobians(model, data, qd)
-            status = k.controller_newton(fd.placements(data), fd.jacobians(data), ci, cf, w)
-            if status not in (KernelStatus.OK, KernelStatus.NEWTON_NEEDED):
-                break
-        else:
-            qd[:] = self.dynamics.solve_omega(qd.copy()).q
-            pin.forwardKinematics(model, data, qd)
-            Hd = fd.placements(data)
-            G_d = pin.computeGeneralizedGravity(model, data, qd)
-            ctl.history_count[0] = 0.0  # the iteration failed: do not extrapolate from it
-            self._a.cc.omega_tol[0] = 1e300  # accept this solution ...
-            status = k.controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w)
-            self._a.cc.omega_tol[0] = OMEGA_TOL  # ... then demand the tolerance again
-        if status:
-            self._fail(status)
-        self._steps += 1
-        if self.chattering_time is None and ctl.chattering_time[0] >= 0.0:
-            self._warn_chattering(float(ctl.chattering_time[0]))
+                return status
+        qd[:] = self.dynamics.solve_omega(qd.copy()).q
+        pin.forwardKinematics(model, data, qd)
+        Hd = fd.placements(data)
+        G_d = pin.computeGeneralizedGravity(model, data, qd)
+        ctl.history_count[0] = 0.0  # the iteration failed: do not extrapolate from it
+        self._a.cc.omega_tol[0] = 1e300  # accept this solution ...
+        status = k.controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w)
+        self._a.cc.omega_tol[0] = OMEGA_TOL  # ... then demand the tolerance again
+        return status
 
     @property
     def arrays(self) -> ControllerArrays:
@@ -807,7 +890,7 @@ class MnifController(_FusedStep):
 
     Attributes:
         chattering_time: Time [s] at which εφ(t) fell below the sampled-stability limit
-            ρ² Δt / (2 λmin(M2*)) (DESIGN §4), or None.
+            ρ² Δt / (2 λmin(M2*)) (conventions §4), or None.
     """
 
     dynamics: ReducedDynamics

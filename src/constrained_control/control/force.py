@@ -8,7 +8,7 @@ r"""The force loop (20): a PI law on the measured multipliers λ.
 
 With λ̃ = λd − λ and the motion held on x2d, substituting (20) into the force equation (18)
 gives λ̃ + Kλ ∫λ̃ dt = J1⁻ᵀ δ1 (21): zero force error for a constant δ1, O(δ̇1/Kλ) otherwise
-(DESIGN §4). The feed-forward terms are evaluated in one inverse-dynamics call:
+(conventions §4). The feed-forward terms are evaluated in one inverse-dynamics call:
 :math:`M_1^*\ddot x_{2d} + C_1^*(x_2,\dot x_{2d})\dot x_{2d}
 = [\mathrm{RNEA}(q, v_d, T_2\ddot x_{2d} + \dot T_2(v_d)\dot x_{2d}) - G(q)]_{q_1}` with
 :math:`v_d = T_2\dot x_{2d}` and :math:`\dot T_2(v_d)\dot x_{2d} = [-J_1^{-1}\gamma(q, v_d); 0]`.

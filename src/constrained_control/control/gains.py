@@ -18,7 +18,7 @@ turns the nonlinear Riccati equation (41) into the algebraic equation (46)
 
 whose blocks read :math:`T_{11}^\top R^{-1} T_{11} = Q_{11}`,
 :math:`T_{12}^\top R^{-1} T_{12} = Q_{22}` and :math:`K = T_{11}^\top R^{-1} T_{12} - Q_{12}`
-with :math:`K = K^\top \succ 0`. Only :math:`T_{11} = \alpha I` is admissible (DESIGN §4): the
+with :math:`K = K^\top \succ 0`. Only :math:`T_{11} = \alpha I` is admissible (conventions §4): the
 closed loop :math:`M_2^* \dot r + C_2^* r = \tau_2 + w` needs :math:`T_{11}` to commute with
 :math:`M_2^*(x_2)` and :math:`C_2^*` at every state. So a solution needs
 :math:`Q_{11} = \alpha^2 R^{-1}`; given that, Q ≻ 0 and R ≻ 0, one always exists, and it is

@@ -1,7 +1,7 @@
 r"""The robust term τ22 of eq. (62) (Corless–Leitmann with a time-varying boundary layer).
 
 With the Lyapunov function of (42), :math:`V = \tfrac12 e^\top P e`, the input direction is
-:math:`B_T^\top \nabla_e V = B^\top T e = r` (eq. 44; DESIGN §4), so (58) gives
+:math:`B_T^\top \nabla_e V = B^\top T e = r` (eq. 44; conventions §4), so (58) gives
 :math:`\mu = \rho\, r` and the robust term (62) is
 
 .. math::
@@ -203,7 +203,7 @@ def robust_term(r: FloatArray, rho: float, epsilon: float, phi: float) -> FloatA
 
 
 def chattering_limit(alpha: float, rho: float, dt: float, m2_min_eig: float) -> float:
-    r"""The smallest boundary layer εφ a controller sampled every Δt can realise (DESIGN §4).
+    r"""The smallest boundary layer εφ a controller sampled every Δt can realise (conventions §4).
 
     Inside the layer the loop gain is ρ²/(εφ): the closed loop :math:`M_2^*\dot r = \tau_{22}
     + \dots` becomes :math:`\dot r = -\tfrac{\rho^2}{\varepsilon\varphi} M_2^{*-1} r`, and a
@@ -217,7 +217,7 @@ def chattering_limit(alpha: float, rho: float, dt: float, m2_min_eig: float) -> 
     Below it r flips sign every sample: the term chatters between ±ρ. α does **not** enter:
     the motion law (36) applies :math:`T_{11}^{-1}\tau_{22}` and :math:`r = \alpha\dot{\tilde
     x}_2 + \dots` scales back by α (checked by a sampled simulation in the tests for α = ½, 2).
-    DESIGN §4 prints :math:`\alpha\rho^2\Delta t/(2\lambda_{\min})`, which agrees only at
+    conventions §4 prints :math:`\alpha\rho^2\Delta t/(2\lambda_{\min})`, which agrees only at
     α = 1; ``alpha`` is validated and kept in the signature for callers written against it.
     The optimal term's gain tightens the limit slightly, to
     :math:`\rho^2\Delta t / (2\lambda_{\min}(M_2^*) - \Delta t\,\lambda_{\max}(R^{-1}))`.

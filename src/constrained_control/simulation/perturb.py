@@ -397,7 +397,7 @@ def perturb_urdf(
 
 
 def two_link_parameters(a: float, b: float, c: float, l1: float = 1.0) -> LinkOverride:
-    """Link 2's inertial parameters realising the paper's (a, b, c) (DESIGN §5).
+    """Link 2's inertial parameters realising the paper's (a, b, c) (conventions §5).
 
     With link 1 massless, a = m2 l1², b = I2 + m2 lc2², c = m2 l1 lc2, hence m2 = a / l1²,
     lc2 = c / (m2 l1) and I2 = b − c² / a. M is then [[a + b + 2c cos qe, b + c cos qe],

@@ -51,6 +51,7 @@ from ..surfaces import singular_point_error
 
 DisturbanceKind = Literal["none", "constant", "sine", "step"]
 _DISTURBANCE_CODES = {"none": 0, "constant": 1, "sine": 2, "step": 3}
+_WORLD = pin.Convention.WORLD
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -219,12 +220,14 @@ class PlantEvaluation(NamedTuple):
 # ------------------------------------------------------------------------------ layouts
 class PlantConstants(NamedTuple):
     """The plant's constants: ``flags`` (2,) disturbance code, baumgarte on;
-    ``scalars`` (5,) 2ω_B, ω_B², frequency, phase, step time; ``value``, ``amplitude`` (n,)."""
+    ``scalars`` (5,) 2ω_B, ω_B², frequency, phase, step time; ``value``, ``amplitude`` (n,);
+    ``gravity`` (3,) [m/s²]."""
 
     flags: np.ndarray
     scalars: np.ndarray
     value: np.ndarray
     amplitude: np.ndarray
+    gravity: np.ndarray
 
 
 class PlantWork(NamedTuple):
@@ -279,6 +282,7 @@ def plant_layout(ci, cf, w):
     scalars, of = take(cf, of, 5)
     value, of = take(cf, of, n)
     amplitude, of = take(cf, of, n)
+    gravity, of = take(cf, of, 3)
     cw, ow = constraint_work(w, 0, k, m, n)
     qdd, ow = take(w, ow, n)
     lam, ow = take(w, ow, m)
@@ -320,7 +324,8 @@ def plant_layout(ci, cf, w):
         tangency,
         phi_max,
     )
-    return PlantArrays(cm, PlantConstants(flags, scalars, value, amplitude), cw, pw), oi, of, ow
+    pc = PlantConstants(flags, scalars, value, amplitude, gravity)
+    return PlantArrays(cm, pc, cw, pw), oi, of, ow
 
 
 # ------------------------------------------------------------------- compiled formulas
@@ -448,6 +453,16 @@ def total_torque(t, tau, pc, pw):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def start_step(q, v, pw):
+    """Make (q, v) the start of an RK4 step and of its first stage."""
+    for i in range(q.shape[0]):
+        pw.q0[i] = q[i]
+        pw.v0[i] = v[i]
+        pw.qs[i] = q[i]
+        pw.vs[i] = v[i]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def rk4_stage(stage, h, pw):
     r"""Accumulate RK4 stage ``stage`` (1–4) whose derivative is (vs, qdd) and set the next
     stage's state (qs, vs); after stage 4, (qs, vs) is the step's result
@@ -523,16 +538,18 @@ class TruthPlant:
         a.pc.scalars[:] = [2.0 * self.baumgarte, self.baumgarte**2, d.frequency, d.phase, d.time]
         a.pc.value[:] = value
         a.pc.amplitude[:] = amp
+        a.pc.gravity[:] = model.gravity.linear
         data = self.data
         joints = [int(model.frames[f].parentJoint) for f in self.constraint.frame_ids]
         self._joints = joints
+        self._single = k == 1
         if k == 1:
             j = joints[0]
             self._views = (
                 data.oMi[j].translation,
                 data.oMi[j].rotation,
                 data.v[j].vector,
-                data.a[j].vector,
+                data.a_gf[j].vector,
             )
         else:
             self._buffers = (
@@ -547,6 +564,7 @@ class TruthPlant:
         self._q_eval: np.ndarray | None = None
         self._v_eval: np.ndarray | None = None
         self._n = n
+        self._advance = self._make_advance()
 
     @property
     def m(self) -> int:
@@ -567,22 +585,8 @@ class TruthPlant:
             P[3 * c : 3 * c + 3] = data.oMi[j].translation
             R[3 * c : 3 * c + 3] = data.oMi[j].rotation
             V[6 * c : 6 * c + 6] = data.v[j].vector
-            A[6 * c : 6 * c + 6] = data.a[j].vector
+            A[6 * c : 6 * c + 6] = data.a_gf[j].vector
         return P, R, V, A
-
-    def _stage(
-        self, mode: int, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float
-    ) -> None:
-        """Evaluate at (q, v) (``computeAllTerms``) and run kernel ``mode`` (0: evaluate only,
-        1–4: RK4 stage)."""
-        pin.computeAllTerms(self.model, self.data, q, v)
-        P, R, V, A = self._joint_views()
-        pk = self._packed
-        status = self._kernels.plant_stage(
-            mode, t, v, tau, h, P, R, V, A, self._J, self._M, self._nle, pk.ci, pk.cf, pk.w
-        )
-        if status:
-            self._fail(status)
 
     def _fail(self, status: int) -> None:
         if status == KernelStatus.SINGULAR_POINT:
@@ -627,29 +631,62 @@ class TruthPlant:
         Returns:
             (q, v) at t + dt (new arrays).
         """
-        h = dt / substeps
+        return self._advance(t, q, v, tau, dt, substeps)
+
+    def warm_up(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> None:
+        """Run one short period from (q, v) (compiling the kernels, or loading them from the
+        cache), then evaluate at (q, v) again: the plant is as after ``evaluate(0, q, v, tau)``."""
+        self.evaluate(0.0, q, v, tau)
+        q_eval, v_eval = self._q_eval, self._v_eval
+        assert q_eval is not None and v_eval is not None
+        self.advance(0.0, q_eval, v_eval, tau, 1e-6, 1)
+        self.evaluate(0.0, q, v, tau)
+
+    def _make_advance(self) -> Any:
+        """``advance`` as a closure over everything it reads (local lookups only)."""
+        model, data = self.model, self.data
         pw = self._a.pw
         pk = self._packed
-        k = self._kernels
-        for s in range(substeps):
-            ts = t + s * h
-            pw.q0[:] = q
-            pw.v0[:] = v
-            pw.qs[:] = q
-            pw.vs[:] = v
-            if q is self._q_eval and v is self._v_eval:
-                status = k.plant_reuse(ts, tau, h, self._M, self._nle, pk.ci, pk.cf, pk.w)
-                if status:
-                    self._fail(status)
-            else:
-                self._stage(1, ts, pw.qs, pw.vs, tau, h)
-            self._stage(2, ts + 0.5 * h, pw.qs, pw.vs, tau, h)
-            self._stage(3, ts + 0.5 * h, pw.qs, pw.vs, tau, h)
-            self._stage(4, ts + h, pw.qs, pw.vs, tau, h)
-            q, v = pw.qs.copy(), pw.vs.copy()
-            self._stage(0, ts + h, q, v, tau, h)
-            self._q_eval, self._v_eval = q, v
-        return q, v
+        ci, cf, w = pk.ci, pk.cf, pk.w
+        reuse, stage_kernel = self._kernels.plant_reuse, self._kernels.plant_stage
+        qs, vs = pw.qs, pw.vs
+        J, M, b = self._J, self._M, self._nle
+        crba, nle, world = pin.crba, pin.nonLinearEffects, _WORLD
+        single = self._single
+        views = self._views if single else self._buffers
+        joint_views = self._joint_views
+
+        def stage(mode: int, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                  h: float) -> None:  # fmt: skip
+            crba(model, data, q, world)
+            nle(model, data, q, v)
+            P, R, V, A = views if single else joint_views()
+            status = stage_kernel(mode, t, q, v, tau, h, P, R, V, A, J, M, b, ci, cf, w)
+            if status:
+                self._fail(status)
+
+        def advance(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float,
+                    substeps: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+            h = dt / substeps
+            for s in range(substeps):
+                ts = t + s * h
+                if q is self._q_eval and v is self._v_eval:
+                    status = reuse(ts, q, v, tau, h, M, b, ci, cf, w)
+                    if status:
+                        self._fail(status)
+                else:
+                    stage(1, ts, q, v, tau, h)
+                half = ts + 0.5 * h
+                stage(2, half, qs, vs, tau, h)
+                stage(3, half, qs, vs, tau, h)
+                stage(4, ts + h, qs, vs, tau, h)
+                q, v = qs.copy(), vs.copy()
+                stage(0, ts + h, q, v, tau, h)
+                self._q_eval, self._v_eval = q, v
+            return q, v
+
+        self._stage = stage
+        return advance
 
     def project(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Put (q, v) back on the manifold and its tangent space (drift handling)."""

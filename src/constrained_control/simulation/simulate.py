@@ -268,16 +268,20 @@ def simulate(
     table = log.table
     cols = log.columns
     tau = np.zeros(nv)
+    checks = np.zeros(2)
+    # One-time compilation (or cache loading) is not part of the run's time.
+    plant.warm_up(q, v, tau)
     lam = plant.evaluate(0.0, q, v, tau).lam
     warm_up = getattr(controller, "warm_up", None)
     if warm_up is not None:
-        warm_up(q, v, lam)  # one-time compilation is not part of the run's time
+        warm_up(q, v, lam)
+    record_tick(table, 0, 0.0, q, v, tau, np.zeros(p_idx.size), lam, lam, 0.0, 0.0, 0.0,
+                p_idx, checks)  # fmt: skip
     wall0 = time.perf_counter()
     status, reason = "ok", ""
     projections = 0
     fused = hasattr(controller, "compute_torque")
     noisy = noise is not None and noise.active
-    checks = np.zeros(2)
     pa = plant.arrays
     cw, pw = pa.cw, pa.pw
     max_err, max_tau = settings.max_position_error, settings.max_torque

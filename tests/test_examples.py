@@ -1,0 +1,51 @@
+"""The examples run as a user runs them, and what they write is held to the geometry."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+
+from constrained_control import load_robot
+from constrained_control.outputs import load_run
+
+from conftest import EXAMPLES, ROOT
+
+
+def test_custom_surface_example_holds_the_tool_on_the_ellipsoid(tmp_path):
+    """``python examples/custom_surface.py --out DIR`` writes a normal run folder, and the
+    logged configurations put tool0 on the ellipsoid: f = Σ((p − c)ᵢ/aᵢ)² − 1 evaluated on the
+    nominal UR5 (not the perturbed plant.urdf, whose kinematics are the same) is ≤ 1e-9."""
+    out = tmp_path / "ellipsoid"
+    res = subprocess.run(
+        [sys.executable, str(EXAMPLES / "custom_surface.py"), "--out", str(out), "--duration", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    run = load_run(out)  # complete and intact: every file matches the manifest
+    for name in ("metrics.json", "log.npz", "plant.urdf", "replay.html"):
+        assert name in run.files, sorted(run.files)
+    assert run.metrics["status"] == "ok", run.metrics
+    q = np.load(out / "log.npz")["q"]
+    assert q.shape[0] >= 999 and np.all(np.isfinite(q))
+
+    robot = load_robot(example="ur5")
+    model = robot.model
+    data = model.createData()
+    fid = model.getFrameId("tool0")
+    c = np.array([0.35, 0.10, 0.30])
+    a = np.array([0.30, 0.25, 0.20])
+    f = np.empty(q.shape[0])
+    for k, qk in enumerate(q):
+        pin.framesForwardKinematics(model, data, qk)
+        d = (data.oMf[fid].translation - c) / a
+        f[k] = d @ d - 1.0
+    assert np.max(np.abs(f)) <= 1e-9, np.max(np.abs(f))
+    # The tool moved along the surface (the check is not passed by standing still).
+    assert np.ptp(q, axis=0).max() > 0.05

@@ -1,0 +1,158 @@
+"""The truth plant, held to the physics for every registered surface kind.
+
+- its KKT solve against ``pin.forwardDynamics`` (Pinocchio's own factorisation) and its
+  constraint rows, taken from the parent joints' kinematics, against the frame-level rows of
+  ``ConstraintSet``;
+- a closed loop on the UR5 per kind (the six built-in kinds and the example's ellipsoid): every
+  logged state lies on Φ = 0, evaluated independently (Pinocchio's frame placement and the
+  surface's value only), and control periods picked from the log are re-integrated by an
+  independent integrator (scipy's RK45 on a KKT system built from ``pin.crba``, ``pin.rnea``
+  and finite differences of Φ alone, with the same Baumgarte term and disturbance), landing on
+  the next logged state.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.integrate import solve_ivp
+
+from constrained_control import ConstraintSet, FrameConstraint
+from constrained_control.scenario import Scenario
+from constrained_control.simulation.plant import Disturbance, TruthPlant
+
+from conftest import ARMS, SURFACE_KINDS, frame_position, make_surface
+
+OFFSET = (0.02, -0.01, 0.08)  # a tool point away from the frame origin
+
+
+def _tool_point(robot, frame, q, offset=OFFSET):
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    return data.oMf[robot.model.getFrameId(frame)].act(np.asarray(offset, dtype=float))
+
+
+@pytest.mark.parametrize("kind", SURFACE_KINDS)
+def test_plant_matches_pinocchio_and_the_frame_rows(arm, kind):
+    robot, frame, qa = arm
+    rng = np.random.default_rng(5)
+    surface = make_surface(kind, _tool_point(robot, frame, qa), rng)
+    cons = [FrameConstraint(frame, surface, OFFSET)]
+    dist = Disturbance.build("sine", robot.nv, 0.3, 0.2, 0.7, 0.4)
+    plant = TruthPlant(robot, cons, dist, baumgarte=15.0)
+    cs = ConstraintSet(robot, cons)
+    model = robot.model
+    for _ in range(5):
+        q = pin.integrate(model, qa, 0.05 * rng.normal(size=model.nv))
+        v = rng.normal(size=model.nv)
+        tau = rng.normal(size=model.nv) * 3.0
+        t = float(rng.uniform(0, 2))
+        ev = plant.evaluate(t, q, v, tau)
+        terms = cs.compute_all(q, v)
+        np.testing.assert_allclose(plant.arrays.cw.J, terms.J, atol=1e-12)
+        np.testing.assert_allclose(plant.arrays.cw.gamma, terms.gamma, atol=1e-10)
+        np.testing.assert_allclose(ev.phi, terms.phi, atol=1e-14)
+        drift = terms.gamma + 30.0 * (terms.J @ v) + 225.0 * terms.phi
+        total = tau + dist.torque(t)
+        data = model.createData()
+        qdd = pin.forwardDynamics(model, data, q, v, total, terms.J, drift)
+        np.testing.assert_allclose(ev.qdd, qdd, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(ev.lam, data.lambda_c, rtol=1e-10, atol=1e-10)
+        assert ev.tangency == pytest.approx(np.max(np.abs(terms.J @ v)), rel=1e-12)
+
+
+def _spec(kind: str) -> tuple[dict, np.ndarray]:
+    """A closed-loop scenario on the UR5 with the tool point on a surface of ``kind``."""
+    example, locked, frame, qa = ARMS["ur5"]
+    from constrained_control import load_robot
+
+    robot = load_robot(example=example, locked_joints=locked)
+    surface = make_surface(kind, frame_position(robot, frame, qa), np.random.default_rng(8))
+    p = robot.nv - surface.rows
+    spec = {
+        "robot": {"example": example},
+        "constraint": [{"frame": frame, "surface": kind, **surface.values.model_dump()}],
+        "initial": {"q": qa.tolist()},
+        "trajectory": {
+            "kind": "sine",
+            "amplitude": [0.05] * p,
+            "omega": 2.0,
+            "force": 5.0,
+            "force_ramp": 0.05,
+        },
+        "controller": {"kind": "mnif", "Gamma": 10.0, "Rinv": "inertia", "bandwidth": 40.0,
+                       "robust": {"rho": 2.0, "epsilon": 25.0, "layer": "constant"}},
+        "plant": {"seed": 3, "mass_scale": [0.9, 1.1], "inertia_scale": [0.9, 1.1]},
+        "disturbance": {"kind": "sine", "value": 0.2, "amplitude": 0.2, "frequency": 1.0},
+        "simulation": {"duration": 0.15, "drift": "baumgarte", "baumgarte": 20.0},
+    }  # fmt: skip
+    return spec, qa
+
+
+def _independent_rhs(plant: TruthPlant, tau: np.ndarray, omega_b: float):
+    """(q̇, v̇) of the plant from Pinocchio's M and C q̇ + G and Φ by finite differences."""
+    model = plant.robot.model
+    data = model.createData()
+    surfaces = [(model.getFrameId(c.frame), c.offset, c.surface) for c in plant.constraints]
+    dist = plant.disturbance
+
+    def phi(q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, q)
+        rows = [s.evaluate(data.oMf[f].act(np.asarray(off))).h for f, off, s in surfaces]
+        return np.concatenate(rows)
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        n = model.nv
+        q, v = y[:n], y[n:]
+        h = 1e-6
+        J = np.column_stack([(phi(q + h * e) - phi(q - h * e)) / (2 * h) for e in np.eye(n)])
+        h2 = 1e-4
+        gamma = (phi(q + h2 * v) - 2 * phi(q) + phi(q - h2 * v)) / h2**2
+        drift = gamma + 2 * omega_b * (J @ v) + omega_b**2 * phi(q)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        b = pin.rnea(model, data, q, v, np.zeros(n))
+        p = dist.value + dist.amplitude * math.sin(2 * math.pi * dist.frequency * t + dist.phase)
+        m = J.shape[0]
+        K = np.block([[M, -J.T], [J, np.zeros((m, m))]])
+        sol = np.linalg.solve(K, np.concatenate([tau + p - b, -drift]))
+        return np.concatenate([v, sol[:n]])
+
+    return rhs, phi
+
+
+@pytest.mark.filterwarnings("ignore::constrained_control.control.controller.ChatteringWarning")
+@pytest.mark.parametrize("kind", SURFACE_KINDS)
+def test_closed_loop_plant_is_the_physics(kind):
+    from constrained_control.experiment import build_experiment
+
+    spec, _ = _spec(kind)
+    scenario = Scenario.from_dict(spec)
+    exp = build_experiment(scenario)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = exp.run()
+    assert res.status == "ok", res.reason
+    log = res.log
+    rhs, phi = _independent_rhs(exp.plant, np.zeros(0), 20.0)
+    # every logged state on the constraint, by the plant robot's placement and Φ alone
+    drift = max(float(np.max(np.abs(phi(q)))) for q in log["q"])
+    assert drift <= 1e-11, drift  # measured: ~4e-13
+    # the surface pushes: the contact force heads for the commanded 5 N
+    assert np.all(log["lam"][-20:] > 2.0)
+    # control periods re-integrated independently land on the next logged state
+    dt = float(log["t"][1] - log["t"][0])
+    nv = exp.plant.robot.nv
+    for k in (3, 60, len(log["t"]) - 2):
+        rhs, _ = _independent_rhs(exp.plant, log["tau"][k], 20.0)
+        y0 = np.concatenate([log["q"][k], log["v"][k]])
+        sol = solve_ivp(rhs, (log["t"][k], log["t"][k] + dt), y0, rtol=1e-12, atol=1e-13)
+        assert sol.success
+        q1, v1 = sol.y[:nv, -1], sol.y[nv:, -1]
+        # measured: ~4e-14 rad and ~4e-11 rad/s (finite differences of Φ set the floor)
+        assert np.max(np.abs(q1 - log["q"][k + 1])) <= 1e-12
+        assert np.max(np.abs(v1 - log["v"][k + 1])) <= 1e-9 * (1 + np.abs(v1).max())
