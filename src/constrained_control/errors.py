@@ -475,6 +475,53 @@ class InvalidTrajectory(ConstrainedControlError):
     """A reference trajectory or force profile is malformed."""
 
 
+class TaskPathError(InvalidTrajectory):
+    """A task-space path (:mod:`constrained_control.task`) cannot be followed; says when.
+
+    Attributes:
+        time: The path time of the problem [s].
+    """
+
+    def __init__(self, time: float, problem: str) -> None:
+        self.time = float(time)
+        super().__init__(problem)
+
+
+class UnreachablePath(TaskPathError):
+    """A path point is off the surface, does not project onto it, or is out of the arm's reach.
+
+    Attributes:
+        time: The path time of the point [s].
+        distance: How far it is [m]: from the surface (off the surface) or from the tool point
+            the inverse kinematics reached (out of reach); NaN when it has no meaning.
+    """
+
+    def __init__(self, time: float, distance: float, problem: str) -> None:
+        self.distance = float(distance)
+        super().__init__(time, problem)
+
+
+class JointLimitOnPath(TaskPathError):
+    """Following a task-space path takes a joint past its URDF position or velocity limit.
+
+    Attributes:
+        time: When [s].
+        joint: The joint's name.
+        quantity: ``"position"`` [rad or m] or ``"velocity"`` [rad/s or m/s].
+        value: The joint's value then.
+        limit: The limit it passes.
+    """
+
+    def __init__(
+        self, time: float, joint: str, quantity: str, value: float, limit: float, problem: str
+    ) -> None:
+        self.joint = joint
+        self.quantity = quantity
+        self.value = float(value)
+        self.limit = float(limit)
+        super().__init__(time, problem)
+
+
 class ViewerError(ConstrainedControlError):
     """The meshcat server could not be started or reached."""
 

@@ -134,26 +134,106 @@ MatrixLike = float | list[float] | list[list[float]]
 NonNegative = Annotated[float, Field(ge=0.0)]
 
 
+#: ``[trajectory]`` keys of each space's kinds (``force`` and ``force_ramp`` go with all).
+TRAJECTORY_KEYS: dict[tuple[str, str], tuple[str, ...]] = {
+    ("joint", "cosine"): ("start", "amplitude", "omega"),
+    ("joint", "sine"): ("start", "amplitude", "omega", "phase"),
+    ("joint", "waypoints"): ("start", "times", "points"),
+    ("task", "circle"): ("center", "radius", "period", "laps", "spin"),
+    ("task", "waypoints"): ("times", "points", "spin"),
+    ("task", "raster"): ("corner", "edges", "spacing", "speed", "spin"),
+}
+#: Keys every task-space kind needs.
+_TASK_NEEDS: dict[str, tuple[str, ...]] = {
+    "circle": ("center", "radius", "period"),
+    "waypoints": ("times", "points"),
+    "raster": ("corner", "edges", "spacing", "speed"),
+}
+#: Keys only task space uses.
+_TASK_ONLY = {"center", "radius", "period", "laps", "corner", "edges", "spacing", "speed", "spin"}
+SpinPair = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
 class TrajectorySpec(BaseModel):
     """``[trajectory]``: x2d(t) of the position coordinates and λd(t).
 
-    ``kind = "cosine"``: start + amplitude (1 − cos(omega t)) (the paper's form);
-    ``"sine"``: start + amplitude sin(omega t + phase); ``"waypoints"``: ``times`` [s] and
-    ``points`` (one list of p values per time), a C² spline at rest at both ends. ``start``
-    defaults to x2 at the initial configuration. ``force``: λd [N] (scalar or one per row),
-    reached after a smooth ``force_ramp`` [s] (0: from the start).
+    ``space = "joint"`` (the default) gives x2d(t) directly: ``kind = "cosine"``: start +
+    amplitude (1 − cos(omega t)) (the paper's form); ``"sine"``: start + amplitude
+    sin(omega t + phase); ``"waypoints"``: ``times`` [s] and ``points`` (one list of p values
+    per time), a C² spline at rest at both ends. ``start`` defaults to x2 at the initial
+    configuration.
+
+    ``space = "task"`` gives a path of the tool point on its surface, in world terms
+    (:mod:`constrained_control.task`): ``kind = "circle"``: ``center`` [m], ``radius`` [m],
+    ``period`` [s per lap], ``laps`` (1); ``"waypoints"``: ``times`` [s] and ``points`` (3 world
+    values [m] each); ``"raster"``: a boustrophedon over the rectangle ``corner`` [m] +
+    ``edges`` (two vectors [m]), passes along the first edge at most ``spacing`` [m] apart, at
+    peak ``speed`` [m/s]. ``spin``: the rotation about the normal from the start orientation
+    [rad]: a number, a list of ``[time, angle]`` pairs ([s], [rad]; a C² spline), or
+    ``"free"``; held at 0 when absent.
+
+    ``force``: λd [N] (scalar or one per row), reached after a smooth ``force_ramp`` [s]
+    (0: from the start).
     """
 
     model_config = _CONFIG
-    kind: Literal["cosine", "sine", "waypoints"] = "cosine"
+    space: Literal["joint", "task"] = "joint"
+    kind: Literal["cosine", "sine", "waypoints", "circle", "raster"] = "cosine"
     start: list[float] | None = None
     amplitude: NumberOrList = 0.0
     omega: float = 1.0
     phase: NumberOrList = 0.0
     times: list[float] | None = None
     points: list[list[float]] | None = None
+    center: Vec3 | None = None
+    radius: PositiveFloat | None = None
+    period: PositiveFloat | None = None
+    laps: PositiveFloat = 1.0
+    corner: Vec3 | None = None
+    edges: Annotated[list[Vec3], Field(min_length=2, max_length=2)] | None = None
+    spacing: float | None = None
+    speed: PositiveFloat | None = None
+    spin: float | Literal["free"] | Annotated[list[SpinPair], Field(min_length=1)] | None = None
     force: NumberOrList = 0.0
     force_ramp: NonNegative = 0.0
+
+    @field_validator("spacing")
+    @classmethod
+    def _spacing(cls, v: float | None) -> float | None:
+        if v is not None and not v > 0.0:
+            raise ValueError(
+                "the raster's spacing must be > 0 m (the largest distance between passes), "
+                "e.g. 0.02"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _kind_keys(self) -> TrajectorySpec:
+        kinds = [k for s, k in TRAJECTORY_KEYS if s == self.space]
+        if (self.space, self.kind) not in TRAJECTORY_KEYS:
+            raise ValueError(
+                f"space = {self.space!r} takes kind = {' | '.join(repr(k) for k in kinds)}, "
+                f"not {self.kind!r}"
+            )
+        own = TRAJECTORY_KEYS[(self.space, self.kind)]
+        common = {"space", "kind", "force", "force_ramp"}
+        # joint space keeps its old leniency (cosine/sine/waypoints keys mix); task keys do not
+        other = _TASK_ONLY if self.space == "joint" else set(type(self).model_fields)
+        for key in sorted((self.model_fields_set & other) - common - set(own)):
+            raise ValueError(
+                f"key {key!r} is not used by space = {self.space!r}, kind = {self.kind!r} "
+                f"(its keys: {', '.join(own)}, force, force_ramp)"
+            )
+        if self.space == "task":
+            missing = [k for k in _TASK_NEEDS[self.kind] if getattr(self, k) is None]
+            if missing:
+                raise ValueError(
+                    f"kind = {self.kind!r} in task space needs {', '.join(_TASK_NEEDS[self.kind])}"
+                    f"; missing {', '.join(missing)}"
+                )
+            if self.kind == "waypoints" and any(len(p) != 3 for p in self.points or []):
+                raise ValueError("task-space waypoints are world points of 3 values [m] each")
+        return self
 
 
 class RobustSpec(BaseModel):
