@@ -296,6 +296,13 @@ def _metrics_table(m: dict[str, object]) -> str:
         ("wall_time_s", "s"),
         ("realtime_factor", "x"),
     ]
+    for key, unit in (
+        ("task_position_error_rms", "m"),
+        ("task_position_error_final", "m"),
+        ("task_orientation_error_max", "rad"),
+    ):
+        if key in m:  # a task-space run
+            keys.insert(keys.index(("force_error_rms", "N")), (key, unit))
     lines = []
     for key, unit in keys:
         val = m.get(key)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,7 +32,10 @@ from .simulation.perturb import (
 from .simulation.plant import Disturbance, MeasurementNoise, TruthPlant
 from .simulation.simulate import SimulationResult, SimulationSettings, simulate
 from .spec import ControllerSpec, ScenarioSpec
-from .trajectory import ForceProfile, TaskReference, make_motion
+from .trajectory import ForceProfile, MotionReference, TaskReference, make_motion
+
+if TYPE_CHECKING:
+    from .task import TaskPlan
 
 CONTROLLER_KINDS = ("mnif", "optimal", "computed_torque")
 
@@ -50,6 +53,7 @@ class Experiment:
         settings: Simulation settings.
         noise: Measurement noise (None when off).
         description: A JSON-friendly summary of the choices made.
+        task: The task-space path plan (``[trajectory] space = "task"``), or None.
     """
 
     scenario: Scenario
@@ -60,10 +64,15 @@ class Experiment:
     settings: SimulationSettings
     noise: MeasurementNoise | None
     description: dict[str, Any]
+    task: TaskPlan | None = None
 
     def run(self, progress: Any = None, on_tick: Any = None) -> SimulationResult:
-        """Simulate from the scenario's start configuration, at rest."""
-        return simulate(
+        """Simulate from the scenario's start configuration, at rest.
+
+        A task-space run's log gets the desired and actual tool points (``p_d``, ``p_tool``)
+        and, with a tool axis, ``axis_error`` (:meth:`~constrained_control.task.TaskPlan.annotate`).
+        """
+        result = simulate(
             self.plant,
             self.controller,
             self.scenario.q0,
@@ -73,6 +82,9 @@ class Experiment:
             progress=progress,
             on_tick=on_tick,
         )
+        if self.task is not None:
+            self.task.annotate(result.log)
+        return result
 
     def scene(self) -> Any:
         """The meshcat :class:`~constrained_control.viz.scene.TaskScene` of this task."""
@@ -94,8 +106,33 @@ def _spec_of(scenario: Scenario) -> ScenarioSpec:
     return scenario.spec
 
 
-def build_reference(scenario: Scenario) -> TaskReference:
-    """The task reference from ``[trajectory]`` (at rest at x2(q0) with λd = 0 when absent)."""
+def is_task_space(scenario: Scenario) -> bool:
+    """Whether the scenario's ``[trajectory]`` is a path in world terms (``space = "task"``)."""
+    tr = scenario.spec.trajectory if scenario.spec is not None else None
+    return tr is not None and tr.space == "task"
+
+
+def plan_task_path(scenario: Scenario) -> TaskPlan | None:
+    """The hook of task-space paths: plan ``[trajectory] space = "task"`` (None otherwise).
+
+    Sets ``scenario.q0`` to the path's start configuration and the partition to the one used
+    for x2d(t) (:func:`constrained_control.task.plan_task`); call it before the partition is
+    frozen.
+    """
+    if not is_task_space(scenario):
+        return None
+    from .task import plan_from_spec
+
+    return plan_from_spec(scenario)
+
+
+def build_reference(scenario: Scenario, task: TaskPlan | None = None) -> TaskReference:
+    """The task reference from ``[trajectory]`` (at rest at x2(q0) with λd = 0 when absent).
+
+    For ``space = "task"`` the motion is the plan's x2d(t) (planned here when ``task`` is None).
+    """
+    if task is None and is_task_space(scenario):
+        task = plan_task_path(scenario)
     spec = _spec_of(scenario)
     dyn = scenario.dynamics
     part = dyn.ensure_partition(scenario.q0)
@@ -103,22 +140,26 @@ def build_reference(scenario: Scenario) -> TaskReference:
     x20 = scenario.q0.take(part.p_idx)
     tr = spec.trajectory
     where = str(scenario.path or "<dict>")
+    motion: MotionReference
     try:
         if tr is None:
             motion = make_motion("cosine", p, x20)
             force = ForceProfile(np.zeros(m))
         else:
-            start = np.asarray(tr.start, dtype=float) if tr.start is not None else x20
-            motion = make_motion(
-                tr.kind,
-                p,
-                start,
-                amplitude=tr.amplitude,
-                omega=tr.omega,
-                phase=tr.phase,
-                times=tr.times,
-                points=tr.points,
-            )
+            if task is not None:
+                motion = task.motion
+            else:
+                start = np.asarray(tr.start, dtype=float) if tr.start is not None else x20
+                motion = make_motion(
+                    tr.kind,
+                    p,
+                    start,
+                    amplitude=tr.amplitude,
+                    omega=tr.omega,
+                    phase=tr.phase,
+                    times=tr.times,
+                    points=tr.points,
+                )
             value = np.asarray(tr.force, dtype=float)
             value = np.full(m, float(value)) if value.ndim == 0 else value.reshape(-1)
             if value.shape != (m,):
@@ -261,9 +302,10 @@ def build_experiment(
     where = str(scenario.path or "<dict>")
     robot = scenario.robot
     dyn = scenario.dynamics
+    task = plan_task_path(scenario)  # task space: sets q0 and the partition first
     dyn.freeze_partition(scenario.q0)
     p = dyn.n - dyn.m
-    reference = build_reference(scenario)
+    reference = build_reference(scenario, task)
     sim = spec.simulation
     run_duration = duration if duration is not None else sim.duration
     try:  # bounded work and memory, before anything is sampled or allocated
@@ -331,6 +373,8 @@ def build_experiment(
         "plant_seed": plant_seed,
         "reference_max_cond_J1": worst_cond,
     }
+    if task is not None:
+        description["task_path"] = task.describe()
     ctrl: MnifController | ComputedTorqueController
     try:
         if kind == "computed_torque":
@@ -401,7 +445,9 @@ def build_experiment(
         force_coordinates=dyn.partition.force_names if dyn.partition else [],
         position_coordinates=dyn.partition.position_names if dyn.partition else [],
     )
-    return Experiment(scenario, reference, ctrl, plant, plant_text, settings, noise, description)
+    return Experiment(
+        scenario, reference, ctrl, plant, plant_text, settings, noise, description, task
+    )
 
 
 def _add_context(exc: Exception, where: str, table: str) -> None:
@@ -428,5 +474,7 @@ __all__ = [
     "build_gains",
     "build_reference",
     "default_out_dir",
+    "is_task_space",
     "load_experiment",
+    "plan_task_path",
 ]

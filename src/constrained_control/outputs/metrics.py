@@ -3,6 +3,11 @@
 Norms are over the position coordinates (for position errors, rad or m) and over the
 constraint rows (for force errors, N); ``*_final`` is the maximum over the last 20 % of the
 run's ticks; RMS is over all ticks.
+
+A task-space run (``[trajectory] space = "task"``) logs the desired and actual tool points
+``p_d``, ``p_tool`` (k, 3) [m] and, with a tool ``axis``, ``axis_error`` (k,) [rad]; its
+metrics add ``task_position_error_rms`` and ``task_position_error_final`` [m] (the distance
+|p_tool − p_d|) and ``task_orientation_error_max`` [rad].
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[st
     before projection), ``torque_peak`` (per joint, N m), ``torque_total_variation`` (per joint
     and ``torque_total_variation_sum``: Σ|τ_k+1 − τ_k|, a chattering measure, N m),
     ``lyapunov_initial``/``lyapunov_final`` [J], ``chattering_time`` [s or null], ``steps``,
-    ``sim_time_s``, ``wall_time_s``, ``realtime_factor`` (simulated s per wall s).
+    ``sim_time_s``, ``wall_time_s``, ``realtime_factor`` (simulated s per wall s); for a
+    task-space run also ``task_position_error_rms``, ``task_position_error_final`` [m] and,
+    with a tool axis, ``task_orientation_error_max`` [rad] (:func:`task_metrics`).
     """
     with np.errstate(all="ignore"):  # a run that blew up gives inf, reported as such
         return _compute(result, joint_names)
@@ -74,6 +81,32 @@ def _compute(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]
         realtime_factor=float(sim_time / result.wall_time) if result.wall_time > 0 else None,
         projections=int(result.extra.get("projections", 0)),
     )
+    out.update(task_metrics(log))
+    return out
+
+
+def task_metrics(log: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The task-space metrics of a log with ``p_d`` and ``p_tool`` (empty without them).
+
+    ``task_position_error_rms``: RMS over the ticks of |p_tool − p_d| [m];
+    ``task_position_error_final``: its maximum over the last 20 % [m];
+    ``task_orientation_error_max``: the largest ``axis_error`` [rad] (the angle between the tool
+    axis and the inward normal), when logged.
+    """
+    if "p_d" not in log or "p_tool" not in log:
+        return {}
+    n = int(np.asarray(log["p_d"]).shape[0])
+    if n == 0:
+        return {}
+    with np.errstate(all="ignore"):
+        d = np.linalg.norm(np.asarray(log["p_tool"]) - np.asarray(log["p_d"]), axis=1)
+        out: dict[str, Any] = {
+            "task_position_error_rms": float(np.sqrt(np.mean(d**2))),
+            "task_position_error_final": float(d[_final_slice(n)].max()),
+        }
+        if "axis_error" in log:
+            a = np.asarray(log["axis_error"], dtype=float)
+            out["task_orientation_error_max"] = float(np.max(a)) if a.size else None
     return out
 
 

@@ -7,7 +7,10 @@
 - ``fig4_force_error.png``: λ − λd, one line per constraint row, labelled by the constraint
   (e.g. ``tip:cylinder``) (Fig. 4);
 - ``fig5_torque_<joint>.png``, ``fig6_torque_<joint>.png`` ...: the torque of each joint, in
-  Pinocchio order (Figs. 5 and 6 for the paper's two joints; :func:`figure_name`).
+  Pinocchio order (Figs. 5 and 6 for the paper's two joints; :func:`figure_name`);
+- ``fig_task_path.png`` (a task-space run, whose log has ``p_d`` and ``p_tool``): the desired
+  and actual tool paths seen perpendicular to the path's best-fit plane (the tangent plane for
+  a plane; :func:`path_view`), and the distance between them against time.
 
 Non-finite values are drawn as gaps; a figure that cannot be drawn at all (an axis range past
 float64) raises, and :func:`~constrained_control.outputs.write_run` reports it.
@@ -262,7 +265,65 @@ def figure_builders(
     ]
     for j, name in enumerate(joint_names):
         out.append((figure_name(5 + j, f"torque_{name}"), torque(j, name)))
+    if "p_d" in log and "p_tool" in log:
+        out.append(("fig_task_path.png", lambda: task_path_figure(log, title)))
     return out
+
+
+def path_view(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The centre (3,) and two in-plane unit axes (2, 3) of the best-fit plane of ``points``
+    (k, 3): the mean, and — about the plane's normal (the least principal direction, turned to
+    point along its largest world component) — u, the world axis most perpendicular to the
+    normal projected onto the plane, and v = n × u (for a table z = const: u = x, v = y).
+    Non-finite rows are ignored."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if pts.shape[0] == 0:
+        return np.zeros(3), np.eye(3)[:2]
+    c = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - c, full_matrices=True)
+    n = vt[2]
+    n = n if n[int(np.argmax(np.abs(n)))] > 0 else -n
+    w = np.eye(3)[int(np.argmin(np.abs(n)))]
+    u = w - (w @ n) * n
+    u /= np.linalg.norm(u)
+    return c, np.vstack([u, np.cross(n, u)])
+
+
+def task_path_figure(log: dict[str, np.ndarray], title: str = "") -> Figure:
+    """The desired (dashed black) and actual (solid) tool paths in the view plane of
+    :func:`path_view` [mm], and |p_tool − p_d| against time [mm]."""
+    suffix = f" — {title}" if title else ""
+    t = _plottable(log["t"])
+    pd = _plottable(np.asarray(log["p_d"]).reshape(-1, 3))
+    pa = _plottable(np.asarray(log["p_tool"]).reshape(-1, 3))
+    c, axes = path_view(pd)
+    ud, ua = 1e3 * (pd - c) @ axes.T, 1e3 * (pa - c) @ axes.T
+    fig = Figure(figsize=(10.0, 4.4))
+    FigureCanvasAgg(fig)
+    left, right = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.2, 1.0]})
+    left.plot(ua[:, 0], ua[:, 1], "-", color="C0", linewidth=2.2, label="actual tool point")
+    left.plot(ud[:, 0], ud[:, 1], **DESIRED_STYLE, label="desired p_d")
+    if ud.shape[0]:
+        left.plot(ud[:1, 0], ud[:1, 1], "o", color="C2", markersize=6, label="start")
+    left.set_aspect("equal", adjustable="datalim")
+    left.set_xlabel("u [mm]")
+    left.set_ylabel("v [mm]")
+    left.set_title("Tool path on the surface" + suffix)
+    left.legend(fontsize=7, loc="best", framealpha=0.9)
+    left.grid(alpha=0.3)
+    err = 1e3 * np.linalg.norm(pa - pd, axis=1)
+    right.plot(t, err, "-" if t.size > 2 else ".-", color="C3")
+    _finish(right, "|p_tool - p_d| [mm]", "Distance from the desired point", False)
+    fig.text(
+        0.01,
+        0.01,
+        f"view plane through {np.round(c, 3).tolist()} m, axes "
+        f"u = {np.round(axes[0], 3).tolist()}, v = {np.round(axes[1], 3).tolist()}",
+        fontsize=6,
+        color="0.35",
+    )
+    return fig
 
 
 def build_figures(

@@ -53,7 +53,8 @@ LOG_NAME = "log.npz"
 FORMAT_VERSION = 1
 #: The names a run writes; only files with these names are ever replaced or removed.
 RUN_FILE = re.compile(
-    r"(metrics\.json|log\.npz|plant\.urdf|replay\.html|fig\d+_[\w.-]{1,120}\.png)"
+    r"(metrics\.json|log\.npz|plant\.urdf|replay\.html|fig\d+_[\w.-]{1,120}\.png"
+    r"|fig_task_path\.png)"
 )
 #: The log arrays every run has.
 LOG_KEYS = ("t", "q", "v", "tau", "x2", "x2d", "lam", "lam_d", "phi", "V", "rho", "width", "drift")
