@@ -1,5 +1,5 @@
-"""Smoke tests of benchmarks/bench_dynamics.py and bench_control.py: they run and print
-their summary lines.
+"""Smoke tests of benchmarks/bench_dynamics.py, bench_control.py and bench_sweep.py: they
+run and print their summary lines.
 
 No timing is asserted: machines are noisy.
 """
@@ -47,3 +47,13 @@ def test_bench_control_quick(tmp_path: Path) -> None:
     lines = run_quick(BENCH_CONTROL, tmp_path)
     assert CONTROL_LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
     assert CONTROL_SIM_LINE.match(lines[-2]), f"unexpected second-to-last line: {lines[-2]!r}"
+
+
+BENCH_SWEEP = BENCH.with_name("bench_sweep.py")
+SWEEP_LAST_LINE = re.compile(r"^sweep: per-run overhead -?\d+\.\d %, 2-worker speed-up \d+\.\d\d$")
+
+
+def test_bench_sweep_quick(tmp_path: Path) -> None:
+    lines = run_quick(BENCH_SWEEP, tmp_path)
+    assert SWEEP_LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
+    assert lines[-3].startswith("same draws, same rows with 1 and 2 workers"), lines

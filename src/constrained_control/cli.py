@@ -266,6 +266,41 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import run_sweep
+
+    result = run_sweep(
+        args.spec,
+        args.runs,
+        args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        seed=args.seed,
+        controllers=args.controllers,
+        duration=args.duration,
+        progress=not args.quiet,
+    )
+    print(result.table)
+    draws = result.summary.get("draws", {})
+    if draws.get("two_link_rejected_fraction") is not None:
+        print(
+            f"two-link box: {100 * draws['two_link_rejected_fraction']:.1f} % of the (a, b, c) "
+            f"draws rejected as unphysical (a b < c^2; expected "
+            f"{100 * draws['two_link_rejected_fraction_expected']:.1f} %)"
+        )
+    t = result.timings
+    print(
+        f"{result.new_rows} new runs in {t.get('runs', 0.0):.1f} s ({t.get('sim', 0.0):.1f} s of "
+        f"simulation), setup {t.get('setup', 0.0):.1f} s, outputs {t.get('outputs', 0.0):.1f} s"
+    )
+    names = sorted(p.name + ("/" if p.is_dir() else "") for p in result.out.iterdir())
+    shown = ", ".join(
+        n for n in names if not n.startswith(".") and not n.endswith(("-wal", "-shm"))
+    )
+    print(f"wrote {_clip(str(result.out))}/: {shown}")
+    return 0
+
+
 def _progress_bar(total: int, enabled: bool) -> Any:
     if not enabled:
         return lambda k, n: None
@@ -343,6 +378,33 @@ def build_parser() -> argparse.ArgumentParser:
         "--speed", type=float, default=1.0, help="live: simulated seconds per wall second"
     )
     p.set_defaults(func=_cmd_simulate)
+    p = sub.add_parser(
+        "sweep",
+        help="run many seeded draws of the spec's uncertainty box, locally or on a Dask cluster",
+        description=(
+            "Run --runs draws of the spec's [plant] box (and of its other ranges), each "
+            "controller on the same draws, on a local Dask cluster (one process per worker) "
+            "or on the Dask scheduler at --scheduler. Results go to DIR/runs.sqlite (one row "
+            "per run and controller, committed as each finishes) and DIR/summary.json, with "
+            "the CDF of the final errors, the errors against each drawn parameter, and every "
+            "output of the worst and median run of each controller (worst_<controller>/, "
+            "median_<controller>/). Run the same command again to resume."
+        ),
+    )
+    p.add_argument("spec", help="scenario spec (.toml) with a [plant] box")
+    p.add_argument("--runs", type=int, required=True, help="number of draws (>= 1)")
+    p.add_argument("--out", required=True, help="sweep folder (new, empty, or to resume)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sweep (default 0)")
+    p.add_argument(
+        "--controllers",
+        help="comma-separated controllers to compare, e.g. mnif,optimal,computed_torque "
+        "(default: the spec's [controller] kind)",
+    )
+    p.add_argument("--duration", type=float, help="override [simulation] duration [s]")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
     p = sub.add_parser("replay", help="open a finished run in the live meshcat viewer")
     p.add_argument("dir", help="a folder written by simulate")
     p.add_argument(

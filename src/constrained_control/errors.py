@@ -562,3 +562,48 @@ class DamagedRun(ConstrainedControlError):
         self.problem = problem
         self.name = name
         super().__init__(f"{_clip(str(path))}: {problem}")
+
+
+class SweepError(ConstrainedControlError):
+    """A sweep (``constrained-control sweep``) cannot start or go on.
+
+    Attributes:
+        problem: What is wrong and how to fix it.
+    """
+
+    def __init__(self, problem: str) -> None:
+        self.problem = problem
+        super().__init__(problem)
+
+
+class SweepMismatch(SweepError):
+    """A sweep folder made for another spec, seed, controllers, duration or version.
+
+    Attributes:
+        path: The folder.
+        key: What differs (``"spec"``, ``"seed"`` ...).
+        stored: Its value in the folder.
+        given: Its value now.
+    """
+
+    def __init__(self, path: str, key: str, stored: str, given: str) -> None:
+        self.path = path
+        self.key = key
+        self.stored = stored
+        self.given = given
+        super().__init__(
+            f"{_clip(str(path))} holds a sweep made with {key} {echo(stored)}, not {echo(given)}; "
+            "give another --out, or the same settings to resume it"
+        )
+
+
+class SchedulerUnreachable(SweepError):
+    """No Dask scheduler answered at the address given (``--scheduler``).
+
+    Attributes:
+        address: The address.
+    """
+
+    def __init__(self, address: str, problem: str) -> None:
+        self.address = address
+        super().__init__(problem)

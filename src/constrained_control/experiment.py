@@ -214,12 +214,13 @@ def _plant_pieces(
     ps = spec.plant
     overrides: list[LinkOverride] = []
     if ps.two_link is not None:
-        overrides.append(two_link_parameters(ps.two_link.a, ps.two_link.b, ps.two_link.c))
+        tl = ps.two_link  # numbers: build_experiment drew any ranges (resolve_ranges)
+        overrides.append(two_link_parameters(tl.a, tl.b, tl.c))  # type: ignore[arg-type]
     for link in ps.link:
         overrides.append(
             LinkOverride(
                 link.name,
-                mass=link.mass,
+                mass=link.mass,  # type: ignore[arg-type]
                 com=tuple(link.com) if link.com is not None else None,  # type: ignore[arg-type]
                 inertia=tuple(link.inertia) if link.inertia is not None else None,  # type: ignore[arg-type]
             )
@@ -245,6 +246,7 @@ def build_experiment(
     controller: str | None = None,
     duration: float | None = None,
     seed: int | None = None,
+    reference_condition: float | None = None,
 ) -> Experiment:
     """Compose reference, controller, truth plant and settings from the scenario's spec.
 
@@ -253,6 +255,9 @@ def build_experiment(
         controller: Override ``[controller] kind`` ("mnif", "optimal", "computed_torque").
         duration: Override ``[simulation] duration`` [s].
         seed: Override ``[simulation] seed`` (noise) and ``[plant] seed`` (random draws).
+        reference_condition: What :func:`check_reference` returned for this scenario and
+            duration, when it is known already (it depends on neither the seed nor the
+            controller: a sweep checks the reference once, not once per run); None checks it.
 
     Raises:
         ConstrainedControlError: Bad gains, inconsistent plant parameters, bad settings.
@@ -280,7 +285,11 @@ def build_experiment(
         _add_context(exc, where, "[simulation]")
         raise
     try:
-        worst_cond = check_reference(scenario, reference, run_duration)
+        worst_cond = (
+            check_reference(scenario, reference, run_duration)
+            if reference_condition is None
+            else reference_condition
+        )
     except ConstrainedControlError as exc:
         _add_context(exc, where, "[trajectory]")
         raise
@@ -288,6 +297,12 @@ def build_experiment(
     plant_seed = (
         (spec.plant.seed if spec.plant.seed is not None else sim.seed) if seed is None else seed
     )
+    # ranges (two_link, link and payload masses, disturbance phase and scale, noise): one draw
+    # from the plant seed, as run `seed` of a sweep draws them (sweep/draws.py)
+    from .sweep.draws import resolve_ranges
+
+    drawn = resolve_ranges(spec, plant_seed, where)
+    spec = drawn.spec
 
     # truth plant
     overrides, uncertainty, payload = _plant_pieces(spec)
@@ -311,7 +326,13 @@ def build_experiment(
         )
         ds = spec.disturbance
         disturbance = Disturbance.build(
-            ds.kind, robot.nv, ds.value, ds.amplitude, ds.frequency, ds.phase, ds.time
+            ds.kind,
+            robot.nv,
+            ds.value,
+            ds.amplitude,
+            ds.frequency,
+            ds.phase,  # type: ignore[arg-type]
+            ds.time,
         )
         baumgarte = sim.baumgarte if sim.drift in ("baumgarte", "both") else 0.0
         plant = TruthPlant(plant_robot, scenario.constraint.constraints, disturbance, baumgarte)
@@ -331,6 +352,8 @@ def build_experiment(
         "plant_seed": plant_seed,
         "reference_max_cond_J1": worst_cond,
     }
+    if drawn.params:
+        description["draws"] = drawn.params
     ctrl: MnifController | ComputedTorqueController
     try:
         if kind == "computed_torque":
@@ -386,7 +409,9 @@ def build_experiment(
         raise
     ns = spec.noise
     noise = (
-        MeasurementNoise(ns.q, ns.v, ns.lam, seed=sim_seed) if (ns.q or ns.v or ns.lam) else None
+        MeasurementNoise(ns.q, ns.v, ns.lam, seed=sim_seed)  # type: ignore[arg-type]
+        if (ns.q or ns.v or ns.lam)
+        else None
     )
     description.update(
         spec=str(Path(scenario.path).resolve()) if scenario.path else None,

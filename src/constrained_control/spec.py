@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -57,6 +58,25 @@ Names = Annotated[list[Name], Field(max_length=MAX_NAMES)]
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 PositiveFloat = Annotated[float, Field(gt=0.0)]
+
+
+def _ordered(v: list[float]) -> list[float]:
+    if v[0] > v[1]:
+        raise ValueError("a range [low, high] needs low <= high")
+    return v
+
+
+#: A range [low, high] (low <= high) a sweep draws uniformly from (``constrained-control
+#: sweep``; one draw per run, seeded). A single run draws once, from its seed.
+Range = Annotated[list[float], Field(min_length=2, max_length=2), AfterValidator(_ordered)]
+PositiveRange = Annotated[
+    list[PositiveFloat], Field(min_length=2, max_length=2), AfterValidator(_ordered)
+]
+NonNegativeRange = Annotated[
+    list[Annotated[float, Field(ge=0.0)]],
+    Field(min_length=2, max_length=2),
+    AfterValidator(_ordered),
+]
 
 
 def _nonzero(v: list[float], what: str) -> list[float]:
@@ -212,32 +232,56 @@ class ControllerSpec(BaseModel):
 
 
 class LinkSpec(BaseModel):
-    """``[[plant.link]]``: the true inertial parameters of one link (only those given)."""
+    """``[[plant.link]]``: the true inertial parameters of one link (only those given).
+
+    ``mass`` [kg] may be a range [low, high] (drawn per run).
+    """
 
     model_config = _CONFIG
     name: Name
-    mass: PositiveFloat | None = None
+    mass: PositiveFloat | PositiveRange | None = None
     com: Vec3 | None = None
     inertia: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
 
 
 class PayloadSpec(BaseModel):
-    """``[plant.payload]``: an unknown payload rigidly attached to a link."""
+    """``[plant.payload]``: an unknown payload rigidly attached to a link.
+
+    ``mass`` [kg] may be a range [low, high] (drawn per run).
+    """
 
     model_config = _CONFIG
     link: Name
-    mass: PositiveFloat
+    mass: PositiveFloat | PositiveRange
     com: Vec3 = [0.0, 0.0, 0.0]
     inertia: Annotated[list[float], Field(min_length=6, max_length=6)] = [0.0] * 6
 
 
 class TwoLinkSpec(BaseModel):
-    """``[plant.two_link]``: the paper's (a, b, c) for the two-link arm (DESIGN §5)."""
+    """``[plant.two_link]``: the paper's (a, b, c) for the two-link arm (DESIGN §5).
+
+    Each is a number or a range [low, high] [kg m²]. With ranges, a run draws (a, b, c)
+    uniformly over the physical part of the box (a b >= c², so that I2 = b − c²/a >= 0) by
+    rejection (:mod:`constrained_control.sweep.draws`); a box without a physical point is
+    refused here.
+    """
 
     model_config = _CONFIG
-    a: PositiveFloat
-    b: PositiveFloat
-    c: PositiveFloat
+    a: PositiveFloat | PositiveRange
+    b: PositiveFloat | PositiveRange
+    c: PositiveFloat | PositiveRange
+
+    @model_validator(mode="after")
+    def _physical_point(self) -> TwoLinkSpec:
+        lo = [x if isinstance(x, float | int) else x[0] for x in (self.a, self.b, self.c)]
+        hi = [x if isinstance(x, float | int) else x[1] for x in (self.a, self.b, self.c)]
+        ranged = any(isinstance(x, list) for x in (self.a, self.b, self.c))
+        if ranged and hi[0] * hi[1] < lo[2] ** 2:
+            raise ValueError(
+                f"no (a, b, c) in this box is physical: the largest a b = {hi[0] * hi[1]:g} < "
+                f"the smallest c^2 = {lo[2] ** 2:g}; widen a or b, or lower c"
+            )
+        return self
 
 
 class PlantSpec(BaseModel):
@@ -245,7 +289,9 @@ class PlantSpec(BaseModel):
 
     Seeded random draws within ``mass_scale``, ``inertia_scale`` and ``com_offset`` [m] for
     every link with mass, then explicit ``[[plant.link]]`` or ``[plant.two_link]`` values,
-    then a ``[plant.payload]``.
+    then a ``[plant.payload]``. The *box* of a sweep is every random part: a non-trivial
+    ``mass_scale``/``inertia_scale``/``com_offset``, or a range in ``two_link``, a link's
+    ``mass`` or the payload's ``mass`` (:func:`constrained_control.sweep.draws.plant_box`).
     """
 
     model_config = _CONFIG
@@ -259,24 +305,39 @@ class PlantSpec(BaseModel):
 
 
 class DisturbanceSpec(BaseModel):
-    """``[disturbance]``: joint torques p(t) [N m] added to the plant's input."""
+    """``[disturbance]``: joint torques p(t) [N m] added to the plant's input.
+
+    Drawn per run: ``phase`` [rad] may be a range [low, high]; ``scale = [low, high]``
+    multiplies ``value`` and ``amplitude`` by one factor U(low, high) (the disturbance's
+    amplitude; [-1, 1] also flips its sign).
+    """
 
     model_config = _CONFIG
     kind: Literal["none", "constant", "sine", "step"] = "none"
     value: NumberOrList = 0.0
     amplitude: NumberOrList = 0.0
     frequency: NonNegative = 0.0
-    phase: float = 0.0
+    phase: float | Range = 0.0
     time: NonNegative = 0.0
+    scale: Range | None = None
+
+    @model_validator(mode="after")
+    def _scale_needs_kind(self) -> DisturbanceSpec:
+        if self.scale is not None and self.kind == "none":
+            raise ValueError("'scale' scales a disturbance: give a kind other than 'none'")
+        return self
 
 
 class NoiseSpec(BaseModel):
-    """``[noise]``: standard deviations of the measurement noise on q, v and λ."""
+    """``[noise]``: standard deviations of the measurement noise on q, v and λ.
+
+    Each may be a range [low, high] (drawn per run).
+    """
 
     model_config = _CONFIG
-    q: NonNegative = 0.0
-    v: NonNegative = 0.0
-    lam: NonNegative = 0.0
+    q: NonNegative | NonNegativeRange = 0.0
+    v: NonNegative | NonNegativeRange = 0.0
+    lam: NonNegative | NonNegativeRange = 0.0
 
 
 class SimulationSpec(BaseModel):
@@ -421,6 +482,31 @@ def _describe_error(err: Mapping[str, Any], data: Mapping[str, Any]) -> tuple[st
     return table, f"{where}{msg}{shown}"
 
 
+def _field_of(err: Mapping[str, Any]) -> tuple[Any, ...]:
+    """An error's location up to the first union-member tag (the field that failed)."""
+    out = []
+    for part in err.get("loc", ()):
+        if isinstance(part, str) and not part.isidentifier():
+            break
+        out.append(part)
+    return tuple(out)
+
+
+def _error_rank(err: Mapping[str, Any]) -> int:
+    """Which of pydantic's errors to report first.
+
+    An unknown key explains a "missing" one (a typo): it comes first. A number-or-range key
+    given a list fails as "not a number" too (the other member of the union): the range's own
+    problem (low > high, a value out of bounds) comes before that.
+    """
+    if err.get("type") == "extra_forbidden":
+        return 0
+    kind = str(err.get("type", ""))
+    if kind.endswith("_type") and isinstance(err.get("input"), list):
+        return 2
+    return 1
+
+
 def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec:
     """Validate a parsed spec mapping.
 
@@ -445,10 +531,10 @@ def validate_spec(data: Mapping[str, Any], path: str = "<dict>") -> ScenarioSpec
     try:
         return ScenarioSpec.model_validate(dict(data))
     except ValidationError as exc:
-        # an unknown key explains a "missing" one (a typo): report it first
-        errs = sorted(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
+        errs = sorted(exc.errors(), key=_error_rank)
         table, problem = _describe_error(errs[0], data)
-        more = f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""
+        places = {_field_of(e) for e in errs}  # the members of a union fail together: one
+        more = f" (+{len(places) - 1} more problems)" if len(places) > 1 else ""
         raise SpecError(path, table, problem + more) from exc
 
 

@@ -49,6 +49,7 @@ from ..robot import check_inertial, check_urdf_text
 __all__ = [
     "InconsistentInertia",
     "InvalidUncertainty",
+    "LinkDraw",
     "LinkOverride",
     "Payload",
     "Uncertainty",
@@ -56,6 +57,7 @@ __all__ = [
     "dynamic_parameters",
     "parameter_bounds",
     "perturb_urdf",
+    "random_link_draws",
     "two_link_parameters",
 ]
 
@@ -347,6 +349,52 @@ def _random_draw(uncertainty: Uncertainty, seed: int) -> Callable[[], _Draw]:
         )
 
     return draw
+
+
+@dataclass(frozen=True)
+class LinkDraw:
+    """One link's random draw inside an :class:`Uncertainty` box (what :func:`perturb_urdf`
+    applies before the overrides).
+
+    Attributes:
+        link: The URDF link.
+        mass: Its drawn mass [kg] (nominal × ``mass_scale``).
+        mass_scale: The drawn mass factor.
+        inertia_scale: The drawn factor on its inertia about the centre of mass.
+        com_offset: The drawn offset of its centre of mass (3,) [m], in the link frame.
+    """
+
+    link: str
+    mass: float
+    mass_scale: float
+    inertia_scale: float
+    com_offset: Vec3
+
+
+def random_link_draws(urdf_path: Path, uncertainty: Uncertainty, seed: int = 0) -> list[LinkDraw]:
+    """The random draws :func:`perturb_urdf` makes for ``(uncertainty, seed)``, one per link
+    with mass > 0 in file order (the same generator, in the same order).
+
+    Raises:
+        RobotLoadError: The URDF cannot be read.
+    """
+    nominal = _load_urdf(Path(urdf_path))
+    draw = _random_draw(uncertainty, seed)
+    out = []
+    for link in nominal.urdf.robot.links:
+        if not _is_massive(link):
+            continue
+        mass_factor, inertia_factor, offset = draw()
+        out.append(
+            LinkDraw(
+                link.name,
+                float(link.inertial.mass) * mass_factor,
+                mass_factor,
+                inertia_factor,
+                (float(offset[0]), float(offset[1]), float(offset[2])),
+            )
+        )
+    return out
 
 
 def perturb_urdf(
