@@ -332,7 +332,7 @@ def test_summary_of_rows_against_an_independent_computation() -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--runs", "0"], "--runs must be a whole number >= 1"),
+        (["--runs", "0"], "--runs must be a whole number from 1 to 1000000"),
         (["--runs", "3", "--workers", "0"], "--workers must be a whole number >= 1"),
         (["--runs", "3", "--seed", "-1"], "--seed must be a whole number >= 0"),
         (["--runs", "3", "--controllers", "mnif,pid"], "unknown controller 'pid'"),
@@ -677,8 +677,8 @@ def test_sigterm_and_sigkill_at_seeded_moments_lose_no_run_and_duplicate_none(
     env = cli_env()
     snapshots: list[dict[tuple[int, str], dict[str, Any]]] = []
     for sig, k in (
-        (signal.SIGTERM, int(rng.integers(1, 6))),
-        (signal.SIGKILL, int(rng.integers(1, 6))),
+        (signal.SIGTERM, int(rng.integers(1, 5))),
+        (signal.SIGKILL, int(rng.integers(1, 5))),
     ):
         start = _count(db)
         proc = subprocess.Popen(

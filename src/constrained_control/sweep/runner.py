@@ -43,6 +43,7 @@ from ..errors import (
     SchedulerUnreachable,
     SweepError,
     clip,
+    echo,
 )
 from .draws import has_ranges, plant_box, run_seed, two_link_acceptance
 from .store import FORMAT, SweepStore
@@ -51,8 +52,12 @@ from .worker import Job, SweepPlan, run_job, simulate_row, warm, warm_worker
 
 __all__ = ["CONNECT_TIMEOUT", "SweepResult", "run_sweep"]
 
+#: Most draws of one sweep (the runs still to do are listed in memory).
+MAX_RUNS = 1_000_000
 #: How long a client waits for a scheduler at ``--scheduler`` [s].
 CONNECT_TIMEOUT = 5.0
+#: How long the local cluster's workers may take to start [s].
+LOCAL_START_TIMEOUT = 120.0
 #: How long a client waits for a remote cluster's first worker [s].
 WORKER_TIMEOUT = 60.0
 #: Names of the example-run folders.
@@ -132,19 +137,25 @@ def _check_args(
     def integer(x: Any) -> bool:
         return isinstance(x, int) and not isinstance(x, bool)
 
-    if not integer(runs) or runs < 1:
-        raise SweepError(f"--runs must be a whole number >= 1 (got {runs!r}); e.g. --runs 200")
+    if not integer(runs) or not 1 <= runs <= MAX_RUNS:
+        raise SweepError(
+            f"--runs must be a whole number from 1 to {MAX_RUNS} (got {echo(runs)}); "
+            "e.g. --runs 200"
+        )
     if workers is not None and (not integer(workers) or workers < 1):
         raise SweepError(
-            f"--workers must be a whole number >= 1 (got {workers!r}); leave it out for one "
+            f"--workers must be a whole number >= 1 (got {echo(workers)}); leave it out for one "
             f"per core ({os.cpu_count()})"
         )
     if not integer(seed) or seed < 0:
-        raise SweepError(f"--seed must be a whole number >= 0 (got {seed!r})")
+        raise SweepError(f"--seed must be a whole number >= 0 (got {echo(seed)})")
     if duration is not None and not (
-        isinstance(duration, int | float) and duration > 0 and math.isfinite(duration)
+        isinstance(duration, int | float)
+        and not isinstance(duration, bool)
+        and duration > 0
+        and math.isfinite(duration)
     ):
-        raise SweepError(f"--duration must be a number of seconds > 0 (got {duration!r})")
+        raise SweepError(f"--duration must be a number of seconds > 0 (got {echo(duration)})")
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
         raise InvalidArgument(
             "scheduler", "a scheduler address such as 'tcp://host:8786'", scheduler
@@ -157,6 +168,8 @@ def _check_args(
     if controllers is None:
         return None
     kinds = tuple(controllers.split(",")) if isinstance(controllers, str) else tuple(controllers)
+    if not all(isinstance(k, str) for k in kinds):
+        raise InvalidArgument("controllers", "controller names (str)", controllers)
     kinds = tuple(k.strip() for k in kinds)
     bad = [k for k in kinds if k not in CONTROLLER_KINDS]
     if not kinds or bad:
@@ -175,7 +188,6 @@ def _cluster(workers: int | None, scheduler: str | None, client: Any) -> Iterato
     if client is not None:
         yield client, "the given client"
         return
-    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -205,7 +217,7 @@ def _cluster(workers: int | None, scheduler: str | None, client: Any) -> Iterato
         return
     n = workers or os.cpu_count() or 1
     env = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    with dask.config.set({"distributed.worker.daemon": True}):
+    try:
         cluster = LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -215,10 +227,21 @@ def _cluster(workers: int | None, scheduler: str | None, client: Any) -> Iterato
             silence_logs=logging.ERROR,
             env=env,
         )
+    except Exception as exc:  # Dask raises assorted types (OSError, TimeoutError, RuntimeError)
+        raise SweepError(
+            f"could not start a local Dask cluster of {n} workers "
+            f"({clip(f'{type(exc).__name__}: {exc}', 300)}); try fewer --workers"
+        ) from exc
     try:
         cl = Client(cluster, set_as_default=False)
         try:
-            cl.wait_for_workers(n, timeout=120)
+            try:
+                cl.wait_for_workers(n, timeout=LOCAL_START_TIMEOUT)
+            except (TimeoutError, OSError) as exc:
+                raise SweepError(
+                    f"the local Dask cluster started {len(cl.nthreads())} of {n} workers in "
+                    f"{LOCAL_START_TIMEOUT:.0f} s; try fewer --workers"
+                ) from exc
             yield cl, f"{n} local worker{'s' if n != 1 else ''}"
         finally:
             with contextlib.suppress(Exception):
@@ -533,6 +556,11 @@ def run_sweep(
                     stop.raising = False
                     try:
                         sim = _run_jobs(cl, plan, jobs, store, stop, on_row)
+                    except (OSError, TimeoutError) as exc:  # the cluster went away
+                        raise SweepError(
+                            f"lost the Dask cluster ({clip(f'{type(exc).__name__}: {exc}', 300)})"
+                            "; the finished runs are saved: run the same command to resume"
+                        ) from exc
                     finally:
                         stop.raising = True
                         if bar is not None:
