@@ -41,6 +41,7 @@ bench: setup
 	$(BIN)/python benchmarks/bench_dynamics.py
 	$(BIN)/python benchmarks/bench_control.py
 	$(BIN)/python benchmarks/bench_plant.py
+	$(BIN)/python benchmarks/bench_sweep.py
 
 # Deliberate mistakes (a surface row's sign, its curvature, T2, Ṫ2, C2*, τ22 ...) that the
 # physics tests must catch; see tests/mutation/run.py.

@@ -1,5 +1,5 @@
-"""Smoke tests of the benchmarks (bench_dynamics, bench_control, bench_plant): they run and
-print their summary lines.
+"""Smoke tests of the benchmarks (bench_dynamics, bench_control, bench_plant, bench_sweep):
+they run and print their summary lines.
 
 No timing is asserted: machines are noisy.
 """
@@ -66,3 +66,13 @@ def test_bench_plant_quick(tmp_path: Path) -> None:
     for cols in rows:
         plant_phi, mujoco_gap = float(cols[-4]), float(cols[-3])  # before "<= target"
         assert plant_phi < 1e-8 and np.isfinite(mujoco_gap), cols
+
+
+BENCH_SWEEP = BENCH.with_name("bench_sweep.py")
+SWEEP_LAST_LINE = re.compile(r"^sweep: per-run overhead -?\d+\.\d %, 2-worker speed-up \d+\.\d\d$")
+
+
+def test_bench_sweep_quick(tmp_path: Path) -> None:
+    lines = run_quick(BENCH_SWEEP, tmp_path)
+    assert SWEEP_LAST_LINE.match(lines[-1]), f"unexpected last line: {lines[-1]!r}"
+    assert lines[-3].startswith("same draws, same rows with 1 and 2 workers"), lines

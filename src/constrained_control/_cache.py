@@ -55,6 +55,19 @@ def sources_digest() -> str:
 _DIGEST: list[str] = []
 
 
+def package_digest() -> str:
+    """sha256 of every Python source of the package (what must match for two processes to
+    compute the same thing, e.g. a sweep's client and its workers)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    package = Path(__file__).resolve().parent
+    for path in sorted(package.rglob("*.py")):
+        h.update(str(path.relative_to(package)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def configure_numba_cache() -> None:
     """Point numba's cache at ``cache_dir()/numba/<digest>`` unless the user chose one.
 
