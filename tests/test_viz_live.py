@@ -51,6 +51,12 @@ def test_server_listens_on_loopback_only_and_stops():
 
 
 def test_live_run_survives_sigterm_cleanly(tmp_path):
+    spec = str(ROBOTS / "two_link" / "paper_constant_layer.toml")
+    # Compile (or load) the loop first, so that the signal lands in the run, not in its
+    # compilation (a signal before the first tick writes nothing, by design).
+    warm = [sys.executable, "-m", "constrained_control.cli", "simulate", spec, "--quiet"]
+    warm += ["--duration", "0.01", "--out", str(tmp_path / "warm")]
+    subprocess.run(warm, capture_output=True, check=True, timeout=900)
     out = tmp_path / "live"
     proc = subprocess.Popen(
         [
@@ -58,7 +64,7 @@ def test_live_run_survives_sigterm_cleanly(tmp_path):
             "-m",
             "constrained_control.cli",
             "simulate",
-            str(ROBOTS / "two_link" / "paper_constant_layer.toml"),
+            spec,
             "--live",
             "--speed",
             "1",

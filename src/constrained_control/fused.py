@@ -133,11 +133,14 @@ def constraint_rows(mode, v, H4, J6, dJ6, A6, V6, ci, cf, w):
 
 
 # ----------------------------------------------------------------------------- reduced
-@njit(**KERNEL)
-def reduced_terms(q, v, H4, J6, dJ6, M, C, G, ci, cf, w):
-    """Every reduced term at (q, v) (ReducedDynamics.compute): Φ, J, J̇, γ, J1⁻¹, T2, Ṫ2,
-    M2*, C2*, G2*, M1*, C1*, G1*; the conditioning in ``rw.cond``."""
-    (cm, part, cw, rw), _, _, _ = reduced_layout(ci, cf, w)
+#: The largest float64: a partition is singular past it (an infinite or NaN condition number).
+LARGEST_FLOAT = 1.7976931348623157e308
+
+
+@njit(inline="always")
+def reduce_at(q, v, H4, J6, dJ6, M, C, G, cm, part, cw, rw, limit):
+    """Constraint rows and every reduced term at (q, v) into cw and rw (eqs. 7, 9, 10);
+    SINGULAR_PARTITION when the partition's condition number exceeds ``limit``."""
     if stack_frame_rows(MODE_TERMS, v, H4, J6, dJ6, cw.scratch, cw.scratch, cm, cw) >= 0:
         return SINGULAR_POINT
     n = q.shape[0]
@@ -150,12 +153,20 @@ def reduced_terms(q, v, H4, J6, dJ6, M, C, G, ci, cf, w):
             rw.C[i, j] = C[i, j]
     cond = partition_inverse(cw.J, part.f_idx, rw.J1, rw.J1inv, rw.Wm)
     rw.cond[0] = cond
-    if not np.isfinite(cond):
+    if not cond <= limit:
         return SINGULAR_PARTITION
     tangent_basis(cw.J, rw.J1inv, part.f_idx, part.p_idx, rw.T2)
     tangent_basis_rate(cw.Jdot, rw.J1inv, rw.T2, part.f_idx, rw.JdT2, rw.dT2)
     reduce_dynamics(rw.M, rw.C, rw.G, rw.T2, rw.dT2, part.f_idx, rw)
     return OK
+
+
+@njit(**KERNEL)
+def reduced_terms(q, v, H4, J6, dJ6, M, C, G, ci, cf, w):
+    """Every reduced term at (q, v) (ReducedDynamics.compute): Φ, J, J̇, γ, J1⁻¹, T2, Ṫ2,
+    M2*, C2*, G2*, M1*, C1*, G1*; the conditioning in ``rw.cond``."""
+    (cm, part, cw, rw), _, _, _ = reduced_layout(ci, cf, w)
+    return reduce_at(q, v, H4, J6, dJ6, M, C, G, cm, part, cw, rw, LARGEST_FLOAT)
 
 
 @njit(**KERNEL)
@@ -204,22 +215,9 @@ def controller_terms(t, q, v, H4, J6, dJ6, M, C, G, ci, cf, w):
         s += q[i] * q[i] + v[i] * v[i]
     if not np.isfinite(s):
         return NON_FINITE
-    if stack_frame_rows(MODE_TERMS, v, H4, J6, dJ6, cw.scratch, cw.scratch, cm, cw) >= 0:
-        return SINGULAR_POINT
-    for i in range(n):
-        rw.q[i] = q[i]
-        rw.v[i] = v[i]
-        rw.G[i] = G[i]
-        for j in range(n):
-            rw.M[i, j] = M[i, j]
-            rw.C[i, j] = C[i, j]
-    cond = partition_inverse(cw.J, part.f_idx, rw.J1, rw.J1inv, rw.Wm)
-    rw.cond[0] = cond
-    if not cond <= SINGULAR_CONDITION:
-        return SINGULAR_PARTITION
-    tangent_basis(cw.J, rw.J1inv, part.f_idx, part.p_idx, rw.T2)
-    tangent_basis_rate(cw.Jdot, rw.J1inv, rw.T2, part.f_idx, rw.JdT2, rw.dT2)
-    reduce_dynamics(rw.M, rw.C, rw.G, rw.T2, rw.dT2, part.f_idx, rw)
+    status = reduce_at(q, v, H4, J6, dJ6, M, C, G, cm, part, cw, rw, SINGULAR_CONDITION)
+    if status != OK:
+        return status
     sample_motion(a.motion, t, ctl.x2d, ctl.xd2d, ctl.xdd2d)
     sample_force(cc.lam_value, cc.ramp_time[0], t, ctl.lam_d)
     p = part.p_idx.shape[0]

@@ -60,6 +60,7 @@ from .errors import (
     TooManyConstraints,
 )
 from .layout import allocate, take, take2
+from .linalg import cholesky, solve_lower, solve_lower_transposed
 from .robot import Robot
 from .surfaces import singular_point_error
 
@@ -373,31 +374,10 @@ def reduce_dynamics(M, C, G, T2, dT2, f_idx, rw):
 def cholesky_solve(A, b, L, x):
     """x = A⁻¹ b for a small symmetric positive definite A (its lower triangle is read);
     L receives the Cholesky factor. Returns False when A is not positive definite."""
-    n = A.shape[0]
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / L[j, j]
-        for i in range(j):
-            L[i, j] = 0.0
-    for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * x[k]
-        x[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = x[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * x[k]
-        x[i] = t / L[i, i]
+    if not cholesky(A, L, False):
+        return False
+    solve_lower(L, b, x)
+    solve_lower_transposed(L, x, x)
     return True
 
 

@@ -13,7 +13,8 @@ Mutants:
   identically zero and the second mutant is *equivalent* (no program can tell them apart);
   the check confirms H = 0 on random samples and lists it as such;
 - in a copy of the sources: a 0.1 % perturbation of each of T2, Ṫ2, C2*, τ22 (the paper's
-  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, Baumgarte's sign).
+  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, the Cholesky factor
+  of the KKT solve, Baumgarte's sign).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (the compiled functions run as Python: the same
 source, no compilation per mutant), first unmutated (they must pass), then once per mutant
@@ -126,6 +127,13 @@ SOURCE_MUTANTS = [
         path="constrained_control/control/force.py",
         old="integral[i] + (lam_d[i] - lam[i]) * dt",
         new="integral[i] + (lam[i] - lam_d[i]) * dt",
+    ),
+    Mutant(
+        "cholesky",
+        "the small Cholesky factor (truth plant's KKT solve, reduced forward) off by 0.05 %",
+        path="constrained_control/linalg.py",
+        old="L[j, j] = math.sqrt(s)",
+        new="L[j, j] = math.sqrt(1.001 * s)",
     ),
     Mutant(
         "baumgarte",

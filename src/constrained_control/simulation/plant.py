@@ -45,6 +45,7 @@ from ..constraint import (
 )
 from ..errors import InvalidDisturbance, KernelStatus, StateError, echo
 from ..layout import allocate, take, take2
+from ..linalg import cholesky, solve_lower, solve_lower_transposed
 from ..reduced import ReducedDynamics
 from ..robot import Robot
 from ..surfaces import singular_point_error
@@ -236,7 +237,7 @@ class PlantWork(NamedTuple):
     Attributes:
         qdd: (n,) q̈. lam: (m,) λ [N]. total: (n,) τ + p(t).
         drift: (m,) γ + 2ω_B J v + ω_B² Φ. L: (n, n) Cholesky factor of M.
-        Y: (n, m) L⁻¹Jᵀ. D, LD: (m, m) the Delassus matrix and its factor.
+        Yt: (m, n) (L⁻¹Jᵀ)ᵀ. D, LD: (m, m) the Delassus matrix and its factor.
         free, tmp: (n,) M⁻¹(τ − C q̇ − G) and scratch; rhs: (m,) scratch.
         q0, v0: (n,) the state at the start of an RK4 step; qs, vs: (n,) the state of the next
             stage (what Pinocchio is evaluated at); sq, sv: (n,) the running RK4 sums.
@@ -248,7 +249,7 @@ class PlantWork(NamedTuple):
     total: np.ndarray
     drift: np.ndarray
     L: np.ndarray
-    Y: np.ndarray
+    Yt: np.ndarray
     D: np.ndarray
     LD: np.ndarray
     free: np.ndarray
@@ -289,7 +290,7 @@ def plant_layout(ci, cf, w):
     total, ow = take(w, ow, n)
     drift, ow = take(w, ow, m)
     L, ow = take2(w, ow, n, n)
-    Y, ow = take2(w, ow, n, m)
+    Yt, ow = take2(w, ow, m, n)
     D, ow = take2(w, ow, m, m)
     LD, ow = take2(w, ow, m, m)
     free, ow = take(w, ow, n)
@@ -309,7 +310,7 @@ def plant_layout(ci, cf, w):
         total,
         drift,
         L,
-        Y,
+        Yt,
         D,
         LD,
         free,
@@ -341,77 +342,35 @@ def constrained_acceleration(M, nle, total, J, drift, pw):
     """
     n, m = M.shape[0], J.shape[0]
     L = pw.L
-    for j in range(n):  # Cholesky of M (upper triangle: M[i, j] with i ≤ j)
-        s = M[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        L[j, j] = math.sqrt(s)
-        for i in range(j + 1, n):
-            t = M[j, i]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / L[j, j]
+    if not cholesky(M, L, True):
+        return False
     for i in range(n):  # free acceleration: L Lᵀ q̈f = total − b
-        t = total[i] - nle[i]
-        for k in range(i):
-            t -= L[i, k] * pw.tmp[k]
-        pw.tmp[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = pw.tmp[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * pw.free[k]
-        pw.free[i] = t / L[i, i]
-    for c in range(m):  # Y = L⁻¹ Jᵀ
-        for i in range(n):
-            t = J[c, i]
-            for k in range(i):
-                t -= L[i, k] * pw.Y[k, c]
-            pw.Y[i, c] = t / L[i, i]
+        pw.tmp[i] = total[i] - nle[i]
+    solve_lower(L, pw.tmp, pw.tmp)
+    solve_lower_transposed(L, pw.tmp, pw.free)
+    for c in range(m):  # Yᵀ = (L⁻¹ Jᵀ)ᵀ, one row per constraint row
+        solve_lower(L, J[c], pw.Yt[c])
     for a in range(m):  # D = Yᵀ Y and its Cholesky factor
         for b in range(m):
             acc = 0.0
             for i in range(n):
-                acc += pw.Y[i, a] * pw.Y[i, b]
+                acc += pw.Yt[a, i] * pw.Yt[b, i]
             pw.D[a, b] = acc
-    for j in range(m):
-        s = pw.D[j, j]
-        for k in range(j):
-            s -= pw.LD[j, k] * pw.LD[j, k]
-        if not s > 0.0:
-            return False
-        pw.LD[j, j] = math.sqrt(s)
-        for i in range(j + 1, m):
-            t = pw.D[i, j]
-            for k in range(j):
-                t -= pw.LD[i, k] * pw.LD[j, k]
-            pw.LD[i, j] = t / pw.LD[j, j]
+    if not cholesky(pw.D, pw.LD, False):
+        return False
     for a in range(m):  # rhs = −γ_B − J q̈f, then D λ = rhs
         acc = -drift[a]
         for i in range(n):
             acc -= J[a, i] * pw.free[i]
         pw.rhs[a] = acc
-    for i in range(m):
-        t = pw.rhs[i]
-        for k in range(i):
-            t -= pw.LD[i, k] * pw.lam[k]
-        pw.lam[i] = t / pw.LD[i, i]
-    for i in range(m - 1, -1, -1):
-        t = pw.lam[i]
-        for k in range(i + 1, m):
-            t -= pw.LD[k, i] * pw.lam[k]
-        pw.lam[i] = t / pw.LD[i, i]
+    solve_lower(pw.LD, pw.rhs, pw.lam)
+    solve_lower_transposed(pw.LD, pw.lam, pw.lam)
     for i in range(n):  # q̈ = q̈f + L⁻ᵀ (Y λ)
         acc = 0.0
         for a in range(m):
-            acc += pw.Y[i, a] * pw.lam[a]
+            acc += pw.Yt[a, i] * pw.lam[a]
         pw.tmp[i] = acc
-    for i in range(n - 1, -1, -1):
-        t = pw.tmp[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * pw.tmp[k]
-        pw.tmp[i] = t / L[i, i]
+    solve_lower_transposed(L, pw.tmp, pw.tmp)
     for i in range(n):
         pw.qdd[i] = pw.free[i] + pw.tmp[i]
     return True

@@ -269,16 +269,19 @@ def simulate(
     cols = log.columns
     tau = np.zeros(nv)
     checks = np.zeros(2)
-    # One-time compilation (or cache loading) is not part of the run's time.
-    plant.warm_up(q, v, tau)
-    lam = plant.evaluate(0.0, q, v, tau).lam
-    warm_up = getattr(controller, "warm_up", None)
-    if warm_up is not None:
-        warm_up(q, v, lam)
-    record_tick(table, 0, 0.0, q, v, tau, np.zeros(p_idx.size), lam, lam, 0.0, 0.0, 0.0,
-                p_idx, checks)  # fmt: skip
-    wall0 = time.perf_counter()
     status, reason = "ok", ""
+    try:  # one-time compilation (or cache loading) is not part of the run's time
+        plant.warm_up(q, v, tau)
+        lam = plant.evaluate(0.0, q, v, tau).lam
+        warm_up = getattr(controller, "warm_up", None)
+        if warm_up is not None:
+            warm_up(q, v, lam)
+        record_tick(table, 0, 0.0, q, v, tau, np.zeros(p_idx.size), lam, lam, 0.0, 0.0, 0.0,
+                    p_idx, checks)  # fmt: skip
+    except KeyboardInterrupt:
+        status, reason = "interrupted", "interrupted before the first tick (while compiling)"
+        steps = 0
+    wall0 = time.perf_counter()
     projections = 0
     fused = hasattr(controller, "compute_torque")
     noisy = noise is not None and noise.active

@@ -193,3 +193,46 @@ function cc_overlay_install(viewer) {
   window.cc_overlay = {state: state, seek: seek, toggle: toggle};
 }
 """.replace("__CC_SPEEDS__", json.dumps(list(SPEEDS))).replace("__CC_LEGEND_PATH__", LEGEND_PATH)
+
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+{overlay_css}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+{viewer_script}
+<script>
+{overlay_js}
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+cc_overlay_install(viewer);
+{body_script}
+</script>
+</body>
+</html>
+"""
+
+
+def viewer_page(title: str, viewer_script: str, body_script: str) -> str:
+    """A full-window meshcat page carrying the overlay (the live page and the replays).
+
+    Args:
+        title: The page title (HTML-escaped here).
+        viewer_script: The ``<script>`` element that defines ``MeshCat`` (a ``src`` on the
+            live server, meshcat's whole ``main.min.js`` inline in a replay).
+        body_script: JavaScript run once the viewer and the overlay are installed.
+    """
+    import html
+
+    return _PAGE.format(
+        title=html.escape(title),
+        overlay_css=OVERLAY_CSS,
+        viewer_script=viewer_script,
+        overlay_js=OVERLAY_JS,
+        body_script=body_script,
+    )

@@ -38,39 +38,20 @@ from ..errors import (
 
 LOOPBACK = "127.0.0.1"
 
-_LIVE_PAGE = """<!DOCTYPE html>
-<html>
-<head><meta charset="utf-8"><title>constrained-control (live)</title>
-<style>
-body {{ margin: 0; }}
-#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-{overlay_css}
-</style>
-</head>
-<body>
-<div id="meshcat-pane"></div>
-<script src="main.min.js"></script>
-<script>
-{overlay_js}
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-cc_overlay_install(viewer);
-try {{
+_LIVE_SCRIPT = """try {
   viewer.connect();
-}} catch (e) {{
+} catch (e) {
   console.info("Not connected to MeshCat websocket server: ", e);
-}}
-</script>
-</body>
-</html>
-"""
+}"""
 
 
 def live_page() -> str:
     """The live viewer's HTML: meshcat's viewer (``main.min.js`` from the same server) and the
     overlay, installed before the websocket connects so that no command is missed."""
-    from .overlay import OVERLAY_CSS, OVERLAY_JS
+    from .overlay import viewer_page
 
-    return _LIVE_PAGE.format(overlay_css=OVERLAY_CSS, overlay_js=OVERLAY_JS)
+    viewer = '<script src="main.min.js"></script>'
+    return viewer_page("constrained-control (live)", viewer, _LIVE_SCRIPT)
 
 
 class LoopbackServer:

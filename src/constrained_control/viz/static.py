@@ -13,7 +13,6 @@ screen-space overlay (:mod:`~constrained_control.viz.overlay`): the legend and a
 from __future__ import annotations
 
 import base64
-import html
 import os
 from typing import Any
 
@@ -21,39 +20,17 @@ import meshcat
 import umsgpack
 from meshcat.servers.tree import SceneTree, find_node, walk
 
-from .overlay import OVERLAY_CSS, OVERLAY_JS
+from .overlay import viewer_page
 
 _VIEWER_JS = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
 
-_TEMPLATE = """<!DOCTYPE html>
-<html>
-<head><meta charset="utf-8"><title>{title}</title>
-<style>
-body {{ margin: 0; }}
-#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-{overlay_css}
-</style>
-</head>
-<body>
-<div id="meshcat-pane"></div>
-<script>
-{mainminjs}
-</script>
-<script>
-{overlay_js}
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-cc_overlay_install(viewer);
-function cc_cmd(b64) {{
+_COMMANDS = """function cc_cmd(b64) {{
   var s = atob(b64); var a = new Uint8Array(s.length);
   for (var i = 0; i < s.length; i++) a[i] = s.charCodeAt(i);
   viewer.handle_command_bytearray(a);
 }}
 {commands}
-window.constrained_control_ready = true;
-</script>
-</body>
-</html>
-"""
+window.constrained_control_ready = true;"""
 
 
 class StaticWindow:
@@ -97,12 +74,8 @@ class StaticWindow:
                     lines.append(f'cc_cmd("{base64.b64encode(blob).decode("ascii")}");')
         with open(_VIEWER_JS, encoding="utf-8") as f:
             js = f.read()
-        return _TEMPLATE.format(
-            title=html.escape(self.title),
-            mainminjs=js,
-            overlay_css=OVERLAY_CSS,
-            overlay_js=OVERLAY_JS,
-            commands="\n".join(lines),
+        return viewer_page(
+            self.title, f"<script>\n{js}\n</script>", _COMMANDS.format(commands="\n".join(lines))
         )
 
     # the rest of ViewerWindow's interface, for code that probes it
