@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  The paper's 2-DOF arm (Mnif, Section V) realised exactly (DESIGN §5).
+  The paper's 2-DOF arm (Mnif, Section V) realised exactly (docs/conventions.md §5).
   Planar arm in the vertical x-z plane; both joint axes along -y, so positive angles lift
   the arm and q = -pi/2 hangs it straight down; gravity -9.8 m/s^2 along z (set in the spec).
   Link 1: length l1 = 1 m, no mass. Link 2: length l2 = 1 m (its tip is the frame "tip"),
