@@ -95,8 +95,8 @@ spread = _bd.spread
 
 T_STEP = 0.7  # [s], the time of the timed step
 OFFSET = 1e-3  # scale of the seeded x2 − x2d [rad] and ẋ2 − ẋ2d [rad/s]
-TARGET_RATIO = 3.0
-TARGET_SIM_SPEED = 10.0
+TARGET_RATIO = 2.0
+TARGET_SIM_SPEED = 25.0
 PAPER = "two_link/paper.toml"
 UR5 = "ur5_sphere.toml"
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED

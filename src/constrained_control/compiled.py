@@ -29,13 +29,14 @@ import tempfile
 import threading
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 from numba.core import config as numba_config
 
 from . import surfaces
 from ._cache import cache_dir, sources_digest
 
-__all__ = ["cache_dir", "loop"]
+__all__ = ["bind", "cache_dir", "loop"]
 
 _PACKAGE = Path(__file__).resolve().parent
 _TEMPLATE = _PACKAGE / "fused.py"
@@ -100,6 +101,23 @@ def cold_kernels(module: ModuleType) -> list[str]:
         return names
     found = {p.name.split(".")[1].split("-")[0] for p in cache.rglob(f"{path.stem}.*.nbi")}
     return [n for n in names if n not in found]
+
+
+def bind(kernel: Any) -> Any:
+    """The compiled entry point of ``kernel`` when this process has compiled (or loaded) it for
+    exactly one signature, else ``kernel`` itself.
+
+    Calling the entry point skips numba's per-call type dispatch: about 0.7 µs for a kernel of
+    16 arguments, paid five times a control period by the truth plant. The caller must pass
+    arguments of exactly the types of that signature — the closed loop's persistent arrays, the
+    arrays Pinocchio returns, and states it has checked (type, dtype, shape, contiguity) —
+    which is why it is bound only after a warm-up and never for a kernel with several
+    signatures. Under ``NUMBA_DISABLE_JIT`` it is the Python function.
+    """
+    overloads = getattr(kernel, "overloads", None)
+    if not overloads or len(overloads) != 1:
+        return kernel
+    return next(iter(overloads.values())).entry_point
 
 
 def loop() -> ModuleType:

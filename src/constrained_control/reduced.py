@@ -42,6 +42,7 @@ import pinocchio as pin
 import scipy.linalg
 from numba import njit
 
+from .compiled import bind
 from .constraint import (
     ConstraintSet,
     ConstraintTerms,
@@ -959,7 +960,7 @@ class ReducedDynamics:
         C = pin.computeCoriolisMatrix(model, data, q, v)
         G = pin.computeGeneralizedGravity(model, data, q)
         pk = self._packed
-        kernel = self._kernels.reduced_terms
+        kernel = bind(self._kernels.reduced_terms)  # skips numba's dispatch once compiled
         while True:
             status = kernel(q, v, H4, J6, dJ6, M, C, G, pk.ci, pk.cf, pk.w)
             if status == KernelStatus.SINGULAR_POINT:

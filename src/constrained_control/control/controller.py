@@ -48,6 +48,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ..compiled import bind
 from ..constraint import (
     _LWA,
     ConstraintModelArrays,
@@ -733,7 +734,7 @@ class _FusedStep:
         the state's checks, the Pinocchio calls and the two kernels."""
         model, data = self._model, self._data
         k = self._kernels
-        terms, torque = k.controller_terms, k.controller_torque
+        terms, torque = bind(k.controller_terms), bind(k.controller_torque)
         pk = self._packed
         ci, cf, w = pk.ci, pk.cf, pk.w
         ctl = self._a.ctl
@@ -762,15 +763,15 @@ class _FusedStep:
             if not (
                 type(q) is ndarray
                 and type(v) is ndarray
-                and q.dtype is f64
-                and v.dtype is f64
+                and q.dtype == f64
+                and v.dtype == f64
                 and q.shape == shape
                 and v.shape == shape
                 and q.flags.c_contiguous
                 and v.flags.c_contiguous
             ):
                 q, v = check_state(robot, q, v)
-            if type(lam) is not ndarray or lam.dtype is not f64 or lam.shape != mshape:
+            if type(lam) is not ndarray or lam.dtype != f64 or lam.shape != mshape:
                 lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), mshape))
             jac_tv(model, data, q, v)
             if single:

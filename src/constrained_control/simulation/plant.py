@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ..compiled import bind
 from ..constraint import (
     ConstraintModelArrays,
     ConstraintSet,
@@ -52,6 +53,7 @@ from ..surfaces import singular_point_error
 
 DisturbanceKind = Literal["none", "constant", "sine", "step"]
 _DISTURBANCE_CODES = {"none": 0, "constant": 1, "sine": 2, "step": 3}
+_F64 = np.dtype(np.float64)
 _WORLD = pin.Convention.WORLD
 
 
@@ -523,6 +525,7 @@ class TruthPlant:
         self._q_eval: np.ndarray | None = None
         self._v_eval: np.ndarray | None = None
         self._n = n
+        self._shape = (n,)
         self._advance = self._make_advance()
 
     @property
@@ -590,7 +593,21 @@ class TruthPlant:
         Returns:
             (q, v) at t + dt (new arrays).
         """
-        return self._advance(t, q, v, tau, dt, substeps)
+        shape, f64 = self._shape, _F64
+        if not (
+            type(q) is np.ndarray and q.dtype == f64 and q.shape == shape and q.flags.c_contiguous
+            and type(v) is np.ndarray and v.dtype == f64 and v.shape == shape
+            and v.flags.c_contiguous
+        ):  # fmt: skip
+            q, v = check_state(self.robot, q, v)
+        if not (
+            type(tau) is np.ndarray and tau.dtype == f64 and tau.shape == shape
+            and tau.flags.c_contiguous
+        ):  # fmt: skip
+            tau = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+            if tau.shape != shape:
+                raise StateError(f"tau must be {self._n} numbers")
+        return self._advance(float(t), q, v, tau, float(dt), int(substeps))
 
     def warm_up(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> None:
         """Run one short period from (q, v) (compiling the kernels, or loading them from the
@@ -599,6 +616,7 @@ class TruthPlant:
         q_eval, v_eval = self._q_eval, self._v_eval
         assert q_eval is not None and v_eval is not None
         self.advance(0.0, q_eval, v_eval, tau, 1e-6, 1)
+        self._advance = self._make_advance()  # now with the compiled entry points
         self.evaluate(0.0, q, v, tau)
 
     def _make_advance(self) -> Any:
@@ -607,7 +625,7 @@ class TruthPlant:
         pw = self._a.pw
         pk = self._packed
         ci, cf, w = pk.ci, pk.cf, pk.w
-        reuse, stage_kernel = self._kernels.plant_reuse, self._kernels.plant_stage
+        reuse, stage_kernel = bind(self._kernels.plant_reuse), bind(self._kernels.plant_stage)
         qs, vs = pw.qs, pw.vs
         J, M, b = self._J, self._M, self._nle
         crba, nle, world = pin.crba, pin.nonLinearEffects, _WORLD

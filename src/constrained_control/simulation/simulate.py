@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
+from ..compiled import bind
 from ..errors import (
     ConstrainedControlError,
     InfeasibleConstraint,
@@ -291,22 +292,26 @@ def simulate(
     substeps, rk4 = settings.substeps, settings.integrator == "rk4"
     tol = settings.projection_tolerance
     t = 0.0
+    record = bind(record_tick)  # compiled by the warm-up: skip numba's type dispatch
+    if fused:  # the controller's output arrays (persistent from here on)
+        ctl = controller.arrays.ctl
+        compute_torque = controller.compute_torque
+        tau, x2d, lam_d = ctl.tau, ctl.x2d, ctl.lam_d
+        robust = bool(controller.arrays.cc.flags[1])
     try:
         for k in range(steps):
             t = k * dt
             qm, vm, lm = noise.apply(q, v, lam) if noisy else (q, v, lam)  # type: ignore[union-attr]
             if fused:
-                controller.compute_torque(t, qm, vm, lm)
-                ctl = controller.arrays.ctl
-                tau, x2d, lam_d = ctl.tau, ctl.x2d, ctl.lam_d
+                compute_torque(t, qm, vm, lm)
                 V, rho, width = ctl.V[0], ctl.rho[0], ctl.width[0]
-                if controller.arrays.cc.flags[1] == 0:
+                if not robust:
                     rho, width = 0.0, math.nan
             else:
                 out = controller.step(t, qm, vm, lm)
                 tau, x2d, lam_d = out.tau, out.x2d, out.lam_d
                 V, rho, width = out.V, out.rho, out.width
-            record_tick(table, k, t, q, v, tau, x2d, lam, lam_d, V, rho, width, p_idx, checks)
+            record(table, k, t, q, v, tau, x2d, lam, lam_d, V, rho, width, p_idx, checks)
             log.k = k + 1
             if on_tick is not None:
                 on_tick(t, q, lam, lam_d)
