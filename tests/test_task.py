@@ -48,6 +48,7 @@ from constrained_control.task import (
     plan_task,
     raster_path,
     raster_vertices,
+    tool_axis_errors,
     tool_constraint,
     waypoint_path,
 )
@@ -466,6 +467,19 @@ def test_orientation_error_is_the_angle_between_the_tool_axis_and_the_inward_nor
         z = data.oMf[fid].rotation[:, 2]  # the frame's z axis; inward normal −z
         expected.append(math.acos(-z[2]))
     np.testing.assert_allclose(log["axis_error"], expected, atol=1e-12)
+    # full precision near zero: a tilt of 1e-10 rad reads 1e-10, not acos's floor 2.1e-8
+    tilt = 1e-10
+    q_tilted = plan.q[:1].copy()
+    pin.framesForwardKinematics(robot.model, data, q_tilted[0])
+    R = data.oMf[fid].rotation
+    a_exact = R.T @ _v(0.0, 0.0, -1.0)  # the frame axis along the inward normal at q
+    a_tilted = a_exact + tilt * np.cross(a_exact, _v(1.0, 0.0, 0.0)) / np.linalg.norm(
+        np.cross(a_exact, _v(1.0, 0.0, 0.0))
+    )
+    tilted = ConstraintSet(robot, [AxisConstraint(frame, plane, axis=tuple(a_tilted))])
+    err = tool_axis_errors(tilted, 0, q_tilted, log["p_tool"][:1])
+    assert err is not None
+    assert err[0] == pytest.approx(tilt, rel=1e-4)
     assert 0.01 < max(expected) < 0.5  # UR5's flange is tilted by about 0.03 rad at the start
     np.testing.assert_allclose(log["p_tool"], log["p_d"], atol=1e-9)
     m = task_metrics(log)

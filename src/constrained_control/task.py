@@ -936,7 +936,9 @@ def tool_axis_errors(
         except InvalidConstraint:
             continue
         inward = -N / np.linalg.norm(N)
-        out[k] = math.acos(max(-1.0, min(1.0, float(w @ inward))))
+        # atan2(|w x u|, w . u), not acos(w . u): acos loses half the digits near 0 (its
+        # floor is sqrt(2 eps) = 2.1e-8 rad), where a held axis lives.
+        out[k] = math.atan2(float(np.linalg.norm(np.cross(w, inward))), float(w @ inward))
     return out
 
 
