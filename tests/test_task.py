@@ -655,3 +655,21 @@ def test_closed_loop_circle_on_a_plane_follows_the_path(
     assert np.max(np.abs(log["p_d"][:, 2] - 0.29)) <= 1e-9
     r = np.linalg.norm(log["p_d"][:, :2] - [0.55, 0.10], axis=1)
     assert np.max(np.abs(r - 0.06)) <= 1e-9
+
+
+def test_a_task_path_runs_to_its_end_unless_a_duration_is_given(tmp_path: Path) -> None:
+    """Without ``[simulation] duration`` a path is never cut short: the run lasts the path
+    (1 lap of 2 s, plus the quarter-period ramps at both ends: 2.5 s) plus TASK_SETTLE."""
+    from constrained_control import load_experiment
+    from constrained_control.experiment import DEFAULT_DURATION, TASK_SETTLE
+
+    no_duration = UR5_CIRCLE.format(radius=0.06).replace("[simulation]\nduration = 2.5\n", "")
+    assert "duration" not in no_duration
+    spec = tmp_path / "circle.toml"
+    spec.write_text(no_duration, encoding="utf-8")
+    exp = load_experiment(spec)
+    assert exp.settings.duration == pytest.approx(2.5 + TASK_SETTLE, abs=1e-12)
+    assert exp.settings.duration != DEFAULT_DURATION
+    assert load_experiment(spec, duration=1.25).settings.duration == 1.25
+    spec.write_text(no_duration + "[simulation]\nduration = 4.0\n", encoding="utf-8")
+    assert load_experiment(spec).settings.duration == 4.0

@@ -126,6 +126,28 @@ def plan_task_path(scenario: Scenario) -> TaskPlan | None:
     return plan_from_spec(scenario)
 
 
+#: The run length [s] when ``[simulation] duration`` is not given, in joint space.
+DEFAULT_DURATION = 10.0
+#: What a task path's run adds to the path's own duration when ``duration`` is not given [s]:
+#: the tool comes to rest at the path's end, and the last 20 % of the run (the "final" metrics)
+#: then cover the end of the path and the settling.
+TASK_SETTLE = 1.0
+
+
+def resolve_duration(scenario: Scenario, task: TaskPlan | None, duration: float | None) -> float:
+    """The run length [s]: ``duration`` if given, else ``[simulation] duration``, else the task
+    path's duration plus :data:`TASK_SETTLE` (so a path is never cut short), else
+    :data:`DEFAULT_DURATION`."""
+    if duration is not None:
+        return float(duration)
+    spec_duration = _spec_of(scenario).simulation.duration
+    if spec_duration is not None:
+        return float(spec_duration)
+    if task is not None:
+        return float(task.path.duration) + TASK_SETTLE
+    return DEFAULT_DURATION
+
+
 def build_reference(scenario: Scenario, task: TaskPlan | None = None) -> TaskReference:
     """The task reference from ``[trajectory]`` (at rest at x2(q0) with λd = 0 when absent).
 
@@ -312,7 +334,7 @@ def build_experiment(
     p = dyn.n - dyn.m
     reference = build_reference(scenario, task)
     sim = spec.simulation
-    run_duration = duration if duration is not None else sim.duration
+    run_duration = resolve_duration(scenario, task, duration)
     try:  # bounded work and memory, before anything is sampled or allocated
         check_run_budget(
             run_duration,
@@ -438,7 +460,7 @@ def build_experiment(
                 force_gain=cs.force_gain,
             )
         settings = SimulationSettings(
-            duration=duration if duration is not None else sim.duration,
+            duration=run_duration,
             rate=cs.rate,
             substeps=sim.substeps,
             integrator=sim.integrator,

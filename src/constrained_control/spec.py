@@ -424,7 +424,7 @@ class SimulationSpec(BaseModel):
     """``[simulation]``: duration, integration, drift handling, divergence limits, seed."""
 
     model_config = _CONFIG
-    duration: PositiveFloat = 10.0
+    duration: PositiveFloat | None = None  # [s]; None: see experiment.resolve_duration
     substeps: Annotated[int, Field(ge=1)] = 1
     integrator: Literal["rk4", "scipy"] = "rk4"
     drift: Literal["projection", "baumgarte", "both", "none"] = "both"

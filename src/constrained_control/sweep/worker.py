@@ -290,7 +290,7 @@ def _state(plan: SweepPlan) -> _State:
     from .. import __version__
     from .._cache import package_digest
     from ..errors import SweepError
-    from ..experiment import build_reference, check_reference
+    from ..experiment import build_reference, check_reference, plan_task_path, resolve_duration
     from ..scenario import Scenario
 
     where = f"worker {socket.gethostname()} (pid {os.getpid()})"
@@ -303,8 +303,9 @@ def _state(plan: SweepPlan) -> _State:
     scenario = Scenario.from_spec(plan.spec, _plan_folder(plan))
     report = warm(scenario, plan.controllers)
     report.update(worker=where, omp_num_threads=omp)
-    duration = plan.duration if plan.duration is not None else plan.spec.simulation.duration
-    condition = check_reference(scenario, build_reference(scenario), duration)
+    task = plan_task_path(scenario)
+    duration = resolve_duration(scenario, task, plan.duration)
+    condition = check_reference(scenario, build_reference(scenario, task), duration)
     _STATES.clear()  # one plan at a time
     state = _STATES[plan.key] = _State(plan.key, scenario, report, condition)
     return state
