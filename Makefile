@@ -4,8 +4,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+NB_STAMP := $(VENV)/.notebooks
 
-.PHONY: setup browser demo test lint bench mutation clean
+.PHONY: setup browser demo test lint bench mutation notebooks clean
 
 setup: $(STAMP)
 
@@ -18,6 +19,15 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(BIN)/constrained-control inspect robots/two_link/paper.toml
 	$(BIN)/constrained-control simulate robots/two_link/paper.toml --out runs/paper
+
+# The notebooks in JupyterLab: installs the package's "notebooks" extra (jupyterlab) into .venv
+# on first use (running them as tests, `make test`, does not need it), then opens them.
+notebooks: $(NB_STAMP)
+	$(BIN)/jupyter lab notebooks/ $(if $(filter 0,$(shell id -u)),--allow-root)
+
+$(NB_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,notebooks]'
+	touch $(NB_STAMP)
 
 # The browser test renders replay.html in Debian's Chromium (driven by playwright, which
 # downloads no browser of its own).

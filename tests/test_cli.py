@@ -162,3 +162,50 @@ def test_console_script_version() -> None:
     )
     assert res.returncode == 0
     assert re.fullmatch(r"constrained-control \d+\.\d+\.\d+\S*\n", res.stdout), res.stdout
+
+
+def test_every_subcommand_has_a_description_and_documented_options() -> None:
+    """``COMMAND --help`` says what the command does (a description, not only the usage) and
+    every option has a help text."""
+    import argparse
+
+    from constrained_control.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == {"inspect", "simulate", "sweep", "replay"}
+    for name, p in sub.choices.items():
+        assert p.description and len(p.description) > 80, name
+        for action in p._actions:
+            if action.dest != "help":
+                assert action.help, (name, action.dest)
+    res = run_cli("simulate", "--help")
+    assert res.returncode == 0 and "--live" in res.stdout and "--speed X" in res.stdout
+    assert "truth plant" in res.stdout  # the description is printed
+
+
+def test_readme_usage_lines_match_the_parser() -> None:
+    """The README's "Command line" block has one usage line per subcommand, naming every
+    option and positional argument the parser has (so --live, --speed ... are not missing)."""
+    import argparse
+
+    from constrained_control.cli import build_parser
+
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    block = readme.split("## Command line", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    usage = {}
+    for line in block.replace("\\\n", " ").splitlines():
+        words = line.split()
+        if len(words) >= 2 and words[0] == "constrained-control":
+            usage[words[1]] = line
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, p in sub.choices.items():
+        assert name in usage, f"no usage line for {name}"
+        for action in p._actions:
+            if action.dest == "help":
+                continue
+            shown = action.option_strings[0] if action.option_strings else action.metavar
+            assert shown and shown in usage[name], (name, shown, usage[name])
+            if action.option_strings and action.metavar:
+                assert f"{shown} {action.metavar}" in usage[name], (name, shown)

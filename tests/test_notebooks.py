@@ -50,3 +50,30 @@ def test_committed_without_outputs(path: Path) -> None:
             continue
         assert cell.outputs == [], f"{path.name}: cell {i} has stored outputs"
         assert cell.execution_count is None, f"{path.name}: cell {i} has an execution count"
+
+
+def test_make_notebooks_opens_them_in_jupyterlab() -> None:
+    """The README's command: ``make notebooks`` installs the ``notebooks`` extra (jupyterlab,
+    which a plain ``make setup`` does not bring) into .venv, then runs ``jupyter lab
+    notebooks/``. Checked as ``make -n`` prints it from a fresh clone (no .venv)."""
+    import shutil
+    import subprocess
+    import tomllib
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"
+    ]
+    assert any(req.startswith("jupyterlab") for req in extras["notebooks"])
+    assert not any(req.startswith("jupyterlab") for req in extras["dev"])
+    assert "`make notebooks`" in (ROOT / "README.md").read_text(encoding="utf-8")
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    env = {"PATH": "/usr/bin:/bin", "HOME": "/nonexistent"}
+    out = subprocess.run(
+        ["make", "-n", "-C", str(ROOT), "notebooks", "VENV=/nonexistent/venv"],
+        capture_output=True, text=True, check=True, env=env,
+    ).stdout  # fmt: skip
+    lines = out.splitlines()
+    install = next(i for i, ln in enumerate(lines) if "'.[dev,notebooks]'" in ln)
+    launch = next(i for i, ln in enumerate(lines) if "jupyter lab notebooks/" in ln)
+    assert install < launch and "-m venv /nonexistent/venv" in out

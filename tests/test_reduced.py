@@ -221,3 +221,38 @@ def test_automatic_repartition_along_a_motion(two_link):
     fixed = ReducedDynamics(two_link, cs, force_coordinates=first)
     fixed.compute(dyn.project(np.array([-1.2, 1.5])))
     assert fixed.repartitions == []
+
+
+def test_forward_refuses_a_configuration_off_the_manifold(arm) -> None:
+    """|Φ(q)| above MANIFOLD_TOLERANCE (1e-9 m): forward and compute raise StateError naming
+    |Φ| and the fix; 1e-11 m off passes; off_manifold=True evaluates anyway, and there the
+    reduced forward still equals the full-space KKT solve with J(q), γ(q, v) (the same
+    formulas, at a q no constrained state has)."""
+    from constrained_control.errors import StateError
+    from constrained_control.reduced import MANIFOLD_TOLERANCE
+
+    robot, frame, qa = arm
+    cs, dyn = make_dynamics(robot, frame, "sphere", qa, seed=3)
+    q, v, _ = next(manifold_points(dyn, qa, seed=5))
+    part = dyn.partition
+    assert part is not None
+    tau = np.random.default_rng(1).normal(size=dyn.n)
+    for offset, refused in ((1e-11, False), (1e-6, True)):
+        off = q.copy()
+        off[part.f_idx[0]] += offset / max(abs(dyn.compute(q).J1[0, 0]), 1e-3)
+        res = float(np.max(np.abs(cs.compute_phi(off))))
+        assert (res > MANIFOLD_TOLERANCE) == refused
+        v = dyn.project_velocity(off, v)  # tangent at off: only q's distance is tested
+        if refused:
+            for call in (lambda: dyn.forward(off, v, tau), lambda: dyn.compute(off, v)):
+                with pytest.raises(StateError) as exc:
+                    call()
+                text = str(exc.value)
+                assert f"|Phi(q)| = {res:.3g} m" in text and "project(q)" in text
+                assert "off_manifold=True" in text
+            fwd = dyn.forward(off, v, tau, off_manifold=True)
+            t = dyn.compute(off, v, off_manifold=True)
+            kkt = solve_kkt(robot.model, off, v, tau, t.constraint.J, t.constraint.gamma)
+            assert relative_error(fwd.qdd, kkt.qdd) <= 1e-9
+        else:
+            dyn.forward(off, v, tau)

@@ -231,7 +231,8 @@ def test_paper_scenario_tracks_but_chatters(paper_runs: dict[str, Any]) -> None:
     assert m["position_error_final"] <= 1e-3
     assert result.chattering_time is not None
     assert 0.3 < result.chattering_time < 0.8
-    assert m["chattering_time"] == result.chattering_time
+    assert m["chattering_predicted_s"] == result.chattering_time
+    assert m["chattering_onset_s"] is not None and m["chattering_onset_s"] > result.chattering_time
     assert ChatteringWarning in caught
     assert m["force_error_final"] > 1.0
     assert m["torque_total_variation_sum"] > 100.0 * m_const["torque_total_variation_sum"]
@@ -245,7 +246,7 @@ def test_paper_constant_layer_tracks_without_chattering(paper_runs: dict[str, An
     assert m["position_error_final"] <= 1e-3
     assert m["force_error_final"] <= 0.2
     assert result.chattering_time is None
-    assert m["chattering_time"] is None
+    assert m["chattering_predicted_s"] is None and m["chattering_onset_s"] is None
     assert ChatteringWarning not in caught
 
 

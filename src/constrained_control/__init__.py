@@ -8,13 +8,11 @@ loop) → :mod:`~constrained_control.outputs` and :mod:`~constrained_control.viz
 :func:`load_scenario` builds the model from a TOML spec, :func:`load_experiment` the whole run.
 """
 
-from __future__ import annotations
+import typing as _typing
 
-from typing import TYPE_CHECKING
+from . import _cache
 
-from ._cache import configure_numba_cache
-
-configure_numba_cache()  # before any compiled function is defined: cache outside the sources
+_cache.configure_numba_cache()  # before any compiled function is defined: cache outside sources
 
 __version__ = "0.1.0"
 
@@ -69,14 +67,15 @@ from .surfaces import (  # noqa: E402
     registered_kinds,
 )
 
-if TYPE_CHECKING:
+if _typing.TYPE_CHECKING:
     from pathlib import Path
 
     from .experiment import Experiment
 
 
-def load_experiment(path: str | Path, **overrides: object) -> Experiment:
-    """Load a spec and build its closed-loop run.
+def load_experiment(path: "str | Path", **overrides: object) -> "Experiment":
+    """Load a spec and build its closed-loop run (``overrides``: ``controller``, ``duration``,
+    ``seed``, as :func:`constrained_control.experiment.build_experiment` takes them).
 
     See :func:`constrained_control.experiment.load_experiment` (imported lazily: the control
     and simulation stages are not needed to inspect a model).

@@ -326,7 +326,8 @@ def _metrics_table(m: dict[str, object]) -> str:
         ("force_error_final", "N"),
         ("constraint_violation_max", "m"),
         ("torque_total_variation_sum", "N m"),
-        ("chattering_time", "s"),
+        ("chattering_predicted_s", "s"),
+        ("chattering_onset_s", "s"),
         ("sim_time_s", "s"),
         ("wall_time_s", "s"),
         ("realtime_factor", "x"),
@@ -357,32 +358,62 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
     parser = argparse.ArgumentParser(
         prog="constrained-control",
-        description="Constrained robot manipulators: reduced dynamics and force-motion control.",
+        description=(
+            "Robot manipulators held to surfaces: load a URDF and a TOML scenario spec, build "
+            "the constraint manifold and the reduced dynamics, and run Mnif's robust optimal "
+            "force-motion controller against a perturbed truth plant. Each subcommand has its "
+            "own --help."
+        ),
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("inspect", help="print the robot, constraint, partition and checks at q0")
-    p.add_argument("spec", help="scenario spec (.toml)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser(
+        "inspect",
+        help="print the robot, constraint, partition and checks at q0",
+        description=(
+            "Load SPEC and print, without simulating: the robot (nv, joints, locked joints), "
+            "the constraints (m, kinds), the partition (force and position coordinates, "
+            "cond(J1)) and, at the start configuration, |Phi|, the eigenvalues of M2*, the "
+            "skew-symmetry residual of dM2*/dt - 2 C2*, the force that holds the limp robot "
+            "at rest, and the agreement of the reduced forward dynamics with a full-space KKT "
+            "solve."
+        ),
+    )
+    p.add_argument("spec", metavar="SPEC", help="scenario spec (.toml)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_cmd_inspect)
     p = sub.add_parser(
-        "simulate", help="run the controller against the truth plant and write the results"
+        "simulate",
+        help="run the controller against the truth plant and write the results",
+        description=(
+            "Run SPEC's controller at its rate (zero-order hold) against the truth plant (the "
+            "spec's [plant] perturbation of the URDF, with its disturbance and noise), print "
+            "a metrics table, and write DIR/: metrics.json, log.npz, the paper's figures "
+            "(fig*.png), plant.urdf and replay.html. Exit code 0 for an ok run, 2 for bad "
+            "input or a failed run (its results are written), 130 when interrupted."
+        ),
     )
-    p.add_argument("spec", help="scenario spec (.toml)")
-    p.add_argument("--out", help="output folder (default runs/<spec name>)")
+    p.add_argument("spec", metavar="SPEC", help="scenario spec (.toml)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<spec name>)")
     p.add_argument(
         "--controller",
         choices=["mnif", "optimal", "computed_torque"],
         help="override [controller] kind",
     )
-    p.add_argument("--duration", type=float, help="override [simulation] duration [s]")
-    p.add_argument("--seed", type=int, help="override the plant and noise seeds")
+    p.add_argument("--duration", type=float, metavar="S", help="override [simulation] duration [s]")
+    p.add_argument("--seed", type=int, metavar="N", help="override the plant and noise seeds")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
-        "--live", action="store_true", help="render the run live in meshcat (127.0.0.1 only)"
+        "--live",
+        action="store_true",
+        help="draw the run live in meshcat as it is computed (served on 127.0.0.1 only)",
     )
     p.add_argument(
-        "--speed", type=float, default=1.0, help="live: simulated seconds per wall second"
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="with --live: simulated seconds per wall second (default 1)",
     )
     p.set_defaults(func=_cmd_simulate)
     p = sub.add_parser(
@@ -398,24 +429,45 @@ def build_parser() -> argparse.ArgumentParser:
             "median_<controller>/). Run the same command again to resume."
         ),
     )
-    p.add_argument("spec", help="scenario spec (.toml) with a [plant] box")
-    p.add_argument("--runs", type=int, required=True, help="number of draws (>= 1)")
-    p.add_argument("--out", required=True, help="sweep folder (new, empty, or to resume)")
-    p.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
-    p.add_argument("--scheduler", help="address of a running Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sweep (default 0)")
+    p.add_argument("spec", metavar="SPEC", help="scenario spec (.toml) with a [plant] box")
+    p.add_argument("--runs", type=int, required=True, metavar="N", help="number of draws (>= 1)")
+    p.add_argument(
+        "--out", required=True, metavar="DIR", help="sweep folder (new, empty, or to resume)"
+    )
+    p.add_argument(
+        "--workers", type=int, metavar="K", help="local worker processes (default: one per core)"
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="address of a running Dask scheduler, e.g. tcp://host:8786",
+    )
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the sweep (default 0)")
     p.add_argument(
         "--controllers",
+        metavar="LIST",
         help="comma-separated controllers to compare, e.g. mnif,optimal,computed_torque "
         "(default: the spec's [controller] kind)",
     )
-    p.add_argument("--duration", type=float, help="override [simulation] duration [s]")
+    p.add_argument("--duration", type=float, metavar="T", help="override [simulation] duration [s]")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
-    p = sub.add_parser("replay", help="open a finished run in the live meshcat viewer")
-    p.add_argument("dir", help="a folder written by simulate")
+    p = sub.add_parser(
+        "replay",
+        help="open a finished run in the live meshcat viewer",
+        description=(
+            "Check the run folder DIR written by simulate (every file against the manifest of "
+            "its metrics.json), rebuild its scene from the spec it names, and play the run in "
+            "a meshcat viewer served on 127.0.0.1 (the URL is printed), with the same playback "
+            "bar as replay.html."
+        ),
+    )
+    p.add_argument("dir", metavar="DIR", help="a folder written by simulate")
     p.add_argument(
-        "--seconds", type=float, help="serve this long, then exit (default: until Ctrl-C)"
+        "--seconds",
+        type=float,
+        metavar="S",
+        help="serve this long, then exit (default: until Ctrl-C)",
     )
     p.set_defaults(func=_cmd_replay)
     return parser
@@ -457,6 +509,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     finally:
         warnings.showwarning = shown
+
+
+__all__ = [
+    "MESSAGE_LIMIT",
+    "build_parser",
+    "main",
+]
 
 
 if __name__ == "__main__":  # pragma: no cover

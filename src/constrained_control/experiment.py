@@ -7,6 +7,8 @@
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -17,7 +19,15 @@ from .control.bounds import RegressorBound
 from .control.controller import ComputedTorqueController, MnifController
 from .control.gains import RiccatiGains, gains_from_paper, solve_riccati
 from .control.robust import BoundaryLayer, RobustTerm
-from .errors import ConstrainedControlError, SpecError
+from .control.sampling import (
+    LayerFloor,
+    LightCoordinateWarning,
+    SampledStabilityWarning,
+    layer_floor,
+    optimal_term_advice,
+    walk_reference,
+)
+from .errors import ConstrainedControlError, InvalidGains, SpecError
 from .outputs.budget import check_run_budget
 from .robot import robot_from_urdf_text
 from .scenario import Scenario, load_scenario
@@ -65,6 +75,13 @@ class Experiment:
     noise: MeasurementNoise | None
     description: dict[str, Any]
     task: TaskPlan | None = None
+
+    def __repr__(self) -> str:
+        st = self.settings
+        return (
+            f"Experiment({self.scenario.robot.name}, controller {self.description['controller']},"
+            f" {st.duration:g} s at {st.rate:g} Hz)"
+        )
 
     def run(self, progress: Any = None, on_tick: Any = None) -> SimulationResult:
         """Simulate from the scenario's start configuration, at rest.
@@ -159,6 +176,8 @@ def build_reference(scenario: Scenario, task: TaskPlan | None = None) -> TaskRef
                     phase=tr.phase,
                     times=tr.times,
                     points=tr.points,
+                    relative=tr.relative,
+                    names=part.position_names,
                 )
             value = np.asarray(tr.force, dtype=float)
             value = np.full(m, float(value)) if value.ndim == 0 else value.reshape(-1)
@@ -177,9 +196,10 @@ def build_reference(scenario: Scenario, task: TaskPlan | None = None) -> TaskRef
 def build_gains(
     spec: ControllerSpec, p: int, where: str = "<dict>", M2: np.ndarray | None = None
 ) -> RiccatiGains:
-    """Riccati gains from ``[controller]`` (paper form or weights); the paper's by default.
+    """Riccati gains from ``[controller]`` (paper form or weights).
 
-    ``M2`` is M2*(q0), needed for ``Rinv = "inertia"``.
+    Defaults: α = 1, Γ = 5 (the paper's) and ``Rinv = "inertia"``, R⁻¹ = ``bandwidth`` ×
+    M2*(q0) with ``M2`` = M2*(q0) (the paper's R⁻¹ = 20 on its arm, where M2* = 1 kg m²).
     """
     try:
         if spec.Q is not None and spec.R is not None:
@@ -188,7 +208,7 @@ def build_gains(
             return solve_riccati(np.asarray(spec.Q, dtype=float), R)
         alpha = spec.alpha if spec.alpha is not None else 1.0
         Gamma = spec.Gamma if spec.Gamma is not None else 5.0
-        Rinv: Any = spec.Rinv if spec.Rinv is not None else 20.0
+        Rinv: Any = spec.Rinv if spec.Rinv is not None else "inertia"
         if isinstance(Rinv, str):
             if M2 is None:
                 raise SpecError(where, "[controller]", "Rinv = 'inertia' needs M2*(q0)")
@@ -408,27 +428,35 @@ def build_experiment(
             gains = build_gains(cs, p, where, dyn.compute(scenario.q0).M2)
             robust = None
             bound = None
-            if kind == "mnif":
-                rs = cs.robust
-                layer = BoundaryLayer(rs.layer, rs.rate, rs.floor)
-                rho0 = 0.0 if rs.rho == "bounds" else float(rs.rho)
-                robust = RobustTerm(rho0, rs.epsilon, layer)
-                if rs.rho == "bounds":
-                    theta = parameter_bounds(
-                        robot.urdf_path,
-                        uncertainty,
-                        payload,
-                        overrides,
-                        seed=plant_seed + 1,
-                        locked_joints=robot.locked_joints,
-                    )
-                    bound = RegressorBound(theta, disturbance.bound(), gains.alpha, rs.margin)
-                description.update(
-                    rho=rs.rho, epsilon=rs.epsilon, layer=rs.layer, layer_rate=rs.rate
+            auto = None
+            rs = cs.robust
+            rho0 = 0.0 if rs.rho == "bounds" else float(rs.rho)
+            if kind == "mnif" and rs.rho == "bounds":
+                theta = parameter_bounds(
+                    robot.urdf_path,
+                    uncertainty,
+                    payload,
+                    overrides,
+                    seed=plant_seed + 1,
+                    locked_joints=robot.locked_joints,
                 )
+                bound = RegressorBound(theta, disturbance.bound(), gains.alpha, rs.margin)
+            auto, epsilon = _sampled_layer(
+                scenario, reference, gains, cs, kind, rho0, bound, run_duration,
+                sim.max_position_error,
+            )  # fmt: skip
+            if kind == "mnif":
+                layer = BoundaryLayer(rs.layer_kind, rs.rate, rs.floor)
+                robust = RobustTerm(rho0, epsilon, layer)
+                description.update(
+                    rho=rs.rho, epsilon=epsilon, layer=rs.layer_kind, layer_rate=rs.rate
+                )
+                if auto is not None:
+                    description["layer_auto"] = auto.describe()
             ctrl = MnifController(
                 dyn, reference, gains, cs.force_gain, robust, cs.rate, bound, name=kind
             )
+            ctrl.auto_layer = auto
             description.update(
                 alpha=gains.alpha,
                 Gamma=gains.T12.tolist(),
@@ -473,6 +501,56 @@ def build_experiment(
     return Experiment(
         scenario, reference, ctrl, plant, plant_text, settings, noise, description, task
     )
+
+
+def _sampled_layer(
+    scenario: Scenario,
+    reference: TaskReference,
+    gains: RiccatiGains,
+    cs: ControllerSpec,
+    kind: str,
+    rho: float,
+    bound: RegressorBound | None,
+    duration: float,
+    max_position_error: float,
+) -> tuple[LayerFloor | None, float]:
+    """Walk the reference for what the sampled controller can realise (control.sampling).
+
+    Warns (:class:`SampledStabilityWarning`) when the optimal term alone is unstable at the
+    rate; for ``epsilon = "auto"`` returns the automatic layer and ε (the floor's width, over
+    the floor for ``exponential_floor``), warning (:class:`LightCoordinateWarning`) about
+    coordinates too light for the rate (:meth:`LayerFloor.too_light` against
+    ``max_position_error``). Returns (None, ε given) otherwise.
+
+    Raises:
+        InvalidGains: ``sampled_stability`` when ``epsilon = "auto"`` has no floor.
+    """
+    rs = cs.robust
+    given = rs.epsilon if isinstance(rs.epsilon, float | int) else math.nan
+    if kind not in ("mnif", "optimal"):
+        return None, float(given)
+    walk = walk_reference(
+        scenario.dynamics, reference, scenario.q0, duration, cs.rate, gains.Rinv, rho, bound
+    )
+    if cs.Q is not None:
+        form = "weights"
+    else:
+        form = "inertia" if cs.Rinv is None or cs.Rinv == "inertia" else "given"
+    unstable = optimal_term_advice(walk, cs.rate, form, cs.bandwidth)
+    auto = kind == "mnif" and rs.epsilon == "auto"
+    if unstable and auto:
+        raise InvalidGains("sampled_stability", f'{unstable}; epsilon = "auto" has no floor then')
+    if unstable:
+        warnings.warn(unstable, SampledStabilityWarning, stacklevel=3)
+    if not auto:
+        return None, float(given)
+    floor = layer_floor(walk, cs.rate, rs.epsilon_margin, gains.T12)
+    limit = max_position_error
+    if floor.too_light(limit):
+        warnings.warn(floor.light_warning(limit), LightCoordinateWarning, stacklevel=3)
+    shrinking = rs.layer_kind == "exponential_floor" and rs.floor > 0.0
+    epsilon = floor.width / rs.floor if shrinking else floor.width
+    return floor, epsilon
 
 
 def _add_context(exc: Exception, where: str, table: str) -> None:

@@ -117,3 +117,9 @@ def inspect_scenario(scenario: Scenario, seed: int = 0) -> Inspection:
         kkt_qdd_error=e_qdd,
         kkt_lambda_error=e_lam,
     )
+
+
+__all__ = [
+    "Inspection",
+    "inspect_scenario",
+]

@@ -402,3 +402,16 @@ def check_geometry_model(
         texture = str(getattr(obj, "meshTexturePath", ""))
         if texture:
             check_file(texture, texture, referrer=urdf, roots=roots, urdf=urdf, what="texture")
+
+
+__all__ = [
+    "MAX_MESH_BYTES",
+    "MESH_SUFFIXES",
+    "allowed_roots",
+    "check_file",
+    "check_geometry_model",
+    "check_mesh",
+    "check_urdf_meshes",
+    "resolve_reference",
+    "texture_references",
+]

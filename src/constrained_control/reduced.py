@@ -67,6 +67,10 @@ from .surfaces import singular_point_error
 SINGULAR_CONDITION = 1e8
 #: An automatic partition is re-chosen when its conditioning exceeds this.
 REPARTITION_CONDITION = 10.0
+#: ‖Φ(q)‖∞ [m] above which :meth:`ReducedDynamics.compute` and ``forward`` refuse q as off
+#: the manifold: 10⁴ times Newton's tolerance (1e-13 m), 10 times the truth plant's projection
+#: tolerance (1e-10 m), a micrometre's thousandth.
+MANIFOLD_TOLERANCE = 1e-9
 
 
 # ------------------------------------------------------------------------------ layouts
@@ -957,18 +961,24 @@ class ReducedDynamics:
         return np.asarray(out)
 
     # ------------------------------------------------------------------ dynamics
-    def compute(self, q: np.ndarray, v: np.ndarray | None = None) -> ReducedTerms:
+    def compute(
+        self, q: np.ndarray, v: np.ndarray | None = None, *, off_manifold: bool = False
+    ) -> ReducedTerms:
         """Compute every reduced term at (q, v), calling each Pinocchio algorithm once.
 
         Args:
-            q: Configuration on the manifold (nq,).
+            q: Configuration on the manifold (nq,): ‖Φ(q)‖∞ ≤ :data:`MANIFOLD_TOLERANCE`.
             v: Velocity tangent to it (nv,); zero when omitted.
+            off_manifold: Evaluate the terms' formulas at a q off the manifold too (they are
+                then not the reduced model of any state of the constrained robot).
 
         Returns:
             The :class:`ReducedTerms` (a frozen copy).
 
         Raises:
             SingularPartition: A fixed partition that is singular at q.
+            StateError: q is off the manifold (naming ‖Φ(q)‖ and the fix), unless
+                ``off_manifold``.
         """
         q, v = check_state(self.robot, q, v)
         self.ensure_partition(q)
@@ -988,6 +998,15 @@ class ReducedDynamics:
                 break
         if status != KernelStatus.OK:
             self._fail(status)
+        if not off_manifold:
+            phi = self._cw.phi
+            res = float(np.max(np.abs(phi))) if phi.size else 0.0
+            if not res <= MANIFOLD_TOLERANCE:
+                raise StateError(
+                    f"q is off the constraint manifold: |Phi(q)| = {res:.3g} m > "
+                    f"{MANIFOLD_TOLERANCE:g} m; put it on first with ReducedDynamics.project(q) "
+                    "(or pass off_manifold=True to evaluate there anyway)"
+                )
         return self._terms()
 
     def _terms(self) -> ReducedTerms:
@@ -1000,7 +1019,9 @@ class ReducedDynamics:
         assert part is not None
         return ReducedTerms(buf, self._places, part, ct)
 
-    def forward(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> ForwardResult:
+    def forward(
+        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, *, off_manifold: bool = False
+    ) -> ForwardResult:
         r"""Constrained forward dynamics through the reduced model (eqs. 9–10).
 
         .. math::
@@ -1011,20 +1032,23 @@ class ReducedDynamics:
         then λ from the force equation (9).
 
         Args:
-            q: Configuration on the manifold (nq,).
+            q: Configuration on the manifold (nq,): ‖Φ(q)‖∞ ≤ :data:`MANIFOLD_TOLERANCE`.
             v: Velocity tangent to it (nv,) [rad/s].
             tau: Joint torques (nv,) [N m].
+            off_manifold: Evaluate at a q off the manifold too (the result is then not the
+                motion of the constrained robot; see :meth:`compute`).
 
         Returns:
             :class:`ForwardResult` (q̈ (nv,), λ (m,)).
 
         Raises:
-            StateError: When v is not tangent to the manifold (‖J v‖ too large) or τ is bad.
+            StateError: When q is off the manifold (unless ``off_manifold``), v is not tangent
+                to it (‖J v‖ too large) or τ is bad.
         """
         tau_ = np.ascontiguousarray(tau, dtype=float).reshape(-1)
         if tau_.shape != (self.n,) or not np.all(np.isfinite(tau_)):
             raise StateError(f"tau must be {self.n} finite numbers, got {np.shape(tau)}")
-        self.compute(q, v)
+        self.compute(q, v, off_manifold=off_manifold)
         return self._forward(tau_)
 
     def _forward(self, tau: np.ndarray) -> ForwardResult:
@@ -1043,7 +1067,7 @@ class ReducedDynamics:
 
     def forward_from_terms(self, t: ReducedTerms, tau: np.ndarray) -> ForwardResult:
         """:meth:`forward` at the state of already computed terms."""
-        return self.forward(t.q, t.v, tau)
+        return self.forward(t.q, t.v, tau, off_manifold=True)
 
 
 def singular_partition_error(cond: float, force_names: Sequence[str]) -> SingularPartition:
@@ -1074,3 +1098,29 @@ _CONSTRAINT_TERMS = ("phi", "J", "Jdot", "gamma", "points", "normals")
 
 class RepartitionWarning(UserWarning):
     """Emitted when the force coordinates are re-chosen along a motion."""
+
+
+__all__ = [
+    "MANIFOLD_TOLERANCE",
+    "REPARTITION_CONDITION",
+    "SINGULAR_CONDITION",
+    "ForwardResult",
+    "NewtonReport",
+    "Partition",
+    "ReducedDynamics",
+    "ReducedTerms",
+    "RepartitionEvent",
+    "RepartitionWarning",
+    "check_rank",
+    "cholesky_solve",
+    "choose_partition",
+    "force_equation",
+    "forward_from_terms",
+    "invert_small",
+    "partition_condition",
+    "partition_inverse",
+    "reduce_dynamics",
+    "singular_partition_error",
+    "tangent_basis",
+    "tangent_basis_rate",
+]

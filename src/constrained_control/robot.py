@@ -300,6 +300,11 @@ class Robot:
     urdf_text: str | None = None
     allowed_roots: tuple[Path, ...] = ()
 
+    def __repr__(self) -> str:
+        locked = f", locked {list(self.locked_joints)}" if self.locked_joints else ""
+        src = f", {self.urdf_path.name}" if self.urdf_path is not None else ""
+        return f"Robot({self.name}: nv = {self.nv}{locked}{src})"
+
     @property
     def nq(self) -> int:
         """Number of configuration coordinates (equals :attr:`nv`)."""
@@ -812,3 +817,25 @@ def robot_summary(robot: Robot) -> dict[str, Any]:
         "locked_joints": list(robot.locked_joints),
         "gravity": [float(x) for x in robot.model.gravity.linear],
     }
+
+
+__all__ = [
+    "EXAMPLE_ALIASES",
+    "MAX_DEPTH",
+    "MAX_LINKS",
+    "MAX_NAME",
+    "MAX_NESTING",
+    "MAX_URDF_BYTES",
+    "InertiaWarning",
+    "Robot",
+    "available_example_robots",
+    "check_inertial",
+    "check_nominal_inertias",
+    "check_urdf_text",
+    "example_robots_dir",
+    "link_inertials",
+    "load_robot",
+    "resolve_example_robot",
+    "robot_from_urdf_text",
+    "robot_summary",
+]

@@ -48,6 +48,13 @@ class Scenario:
     spec: ScenarioSpec | None = None
     path: Path | None = None
 
+    def __repr__(self) -> str:
+        where = f"{self.path.name}: " if self.path is not None else ""
+        return (
+            f"Scenario({where}{self.robot.name}, nv = {self.robot.nv}, "
+            f"{'; '.join(self.constraint.labels)}, q0 = {np.array2string(self.q0, precision=3)})"
+        )
+
     @classmethod
     def from_spec(cls, spec: ScenarioSpec, base_dir: Path, path: Path | None = None) -> Scenario:
         """Build from a validated spec; relative paths are taken relative to ``base_dir``.
@@ -147,3 +154,10 @@ def load_scenario(path: str | Path) -> Scenario:
     """
     spec, base = read_spec(path)
     return Scenario.from_spec(spec, base, Path(path))
+
+
+__all__ = [
+    "Scenario",
+    "build_surface",
+    "load_scenario",
+]

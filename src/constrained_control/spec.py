@@ -158,7 +158,7 @@ NonNegative = Annotated[float, Field(ge=0.0)]
 TRAJECTORY_KEYS: dict[tuple[str, str], tuple[str, ...]] = {
     ("joint", "cosine"): ("start", "amplitude", "omega"),
     ("joint", "sine"): ("start", "amplitude", "omega", "phase"),
-    ("joint", "waypoints"): ("start", "times", "points"),
+    ("joint", "waypoints"): ("times", "points", "relative"),
     ("task", "circle"): ("center", "radius", "period", "laps", "spin"),
     ("task", "waypoints"): ("times", "points", "spin"),
     ("task", "raster"): ("corner", "edges", "spacing", "speed", "spin"),
@@ -180,8 +180,10 @@ class TrajectorySpec(BaseModel):
     ``space = "joint"`` (the default) gives x2d(t) directly: ``kind = "cosine"``: start +
     amplitude (1 − cos(omega t)) (the paper's form); ``"sine"``: start + amplitude
     sin(omega t + phase); ``"waypoints"``: ``times`` [s] and ``points`` (one list of p values
-    per time), a C² spline at rest at both ends. ``start`` defaults to x2 at the initial
-    configuration.
+    per time), a C² spline at rest at both ends, whose first point must be x2 at the start
+    configuration (within :data:`~constrained_control.trajectory.WAYPOINT_START_TOLERANCE`);
+    with ``relative = true`` the points are offsets from it (the first one then 0).
+    ``start`` defaults to x2 at the initial configuration.
 
     ``space = "task"`` gives a path of the tool point on its surface, in world terms
     (:mod:`constrained_control.task`): ``kind = "circle"``: ``center`` [m], ``radius`` [m],
@@ -214,6 +216,7 @@ class TrajectorySpec(BaseModel):
     spacing: float | None = None
     speed: PositiveFloat | None = None
     spin: float | Literal["free"] | Annotated[list[SpinPair], Field(min_length=1)] | None = None
+    relative: bool = False
     force: NumberOrList = 0.0
     force_ramp: NonNegative = 0.0
 
@@ -238,11 +241,17 @@ class TrajectorySpec(BaseModel):
         own = TRAJECTORY_KEYS[(self.space, self.kind)]
         common = {"space", "kind", "force", "force_ramp"}
         # joint space keeps its old leniency (cosine/sine/waypoints keys mix); task keys do not
-        other = _TASK_ONLY if self.space == "joint" else set(type(self).model_fields)
+        other = _TASK_ONLY | {"relative"} if self.space == "joint" else set(type(self).model_fields)
         for key in sorted((self.model_fields_set & other) - common - set(own)):
             raise ValueError(
                 f"key {key!r} is not used by space = {self.space!r}, kind = {self.kind!r} "
                 f"(its keys: {', '.join(own)}, force, force_ramp)"
+            )
+        if self.space == "joint" and self.kind == "waypoints" and self.start is not None:
+            raise ValueError(
+                "waypoints start at x2(0), the position coordinates of the start configuration: "
+                "drop 'start' (move the start with [initial]; relative = true gives the points "
+                "as offsets from x2(0))"
             )
         if self.space == "task":
             missing = [k for k in _TASK_NEEDS[self.kind] if getattr(self, k) is None]
@@ -257,15 +266,49 @@ class TrajectorySpec(BaseModel):
 
 
 class RobustSpec(BaseModel):
-    """``[controller.robust]``: the robust term (62)."""
+    """``[controller.robust]``: the robust term (62).
+
+    ``epsilon = "auto"`` (the default) sets the boundary layer's floor from the robot: the
+    largest sampled-stability limit ρ²Δt/(λmin(M2*)(2 − Δt λmax(M2*⁻¹R⁻¹))) met along the
+    reference, times ``epsilon_margin`` (:mod:`constrained_control.control.sampling`). It
+    takes ``layer = "constant"`` (its default) or ``"exponential_floor"`` (the layer then
+    starts at width/floor and shrinks to the width); a number gives ε directly, with the
+    paper's ``layer = "exponential"`` as the default.
+    """
 
     model_config = _CONFIG
     rho: PositiveFloat | Literal["bounds"] = 10.0
-    epsilon: PositiveFloat = 0.1
-    layer: Literal["exponential", "constant", "exponential_floor"] = "exponential"
+    epsilon: PositiveFloat | Literal["auto"] = "auto"
+    layer: Literal["exponential", "constant", "exponential_floor"] | None = None
     rate: PositiveFloat = 1.0
     floor: NonNegative = 0.0
     margin: Annotated[float, Field(ge=1.0)] = 1.2
+    epsilon_margin: Annotated[float, Field(gt=1.0, le=1e6)] = 2.0
+
+    @property
+    def layer_kind(self) -> Literal["exponential", "constant", "exponential_floor"]:
+        """The layer: as given, else ``"constant"`` with ``epsilon = "auto"`` and the paper's
+        ``"exponential"`` with a number."""
+        if self.layer is not None:
+            return self.layer
+        return "constant" if self.epsilon == "auto" else "exponential"
+
+    @model_validator(mode="after")
+    def _auto_needs_a_floor(self) -> RobustSpec:
+        if self.epsilon == "auto" and self.layer == "exponential":
+            raise ValueError(
+                'epsilon = "auto" keeps the layer at or above the sampled-stability floor, '
+                'which layer = "exponential" (phi = exp(-rate t) -> 0) cannot: use layer = '
+                '"exponential_floor" with a floor in (0, 1] (the layer then shrinks from '
+                'width/floor to the width) or layer = "constant", or give epsilon as a number '
+                "(the paper: 0.1)"
+            )
+        if "epsilon_margin" in self.model_fields_set and self.epsilon != "auto":
+            raise ValueError(
+                f"epsilon_margin scales the automatic layer, but epsilon = {self.epsilon:g} "
+                'is given: drop epsilon_margin or set epsilon = "auto"'
+            )
+        return self
 
 
 class ComputedTorqueSpec(BaseModel):
@@ -281,9 +324,10 @@ class ControllerSpec(BaseModel):
 
     Gains either in the paper's form (``alpha``, ``Gamma``, ``Rinv``, optional ``K``; scalars,
     diagonals or matrices) or as weights (``Q`` (2p × 2p), ``R``) solved by the Riccati
-    equation (46). ``Rinv = "inertia"`` sets R⁻¹ = ``bandwidth`` × M2*(q0) [1/s], the same
-    closed-loop bandwidth M2*⁻¹R⁻¹ on every coordinate (what a robot with light wrists needs:
-    a sampled loop is stable only while Δt λmax(M2*⁻¹R⁻¹) < 2).
+    equation (46). ``Rinv = "inertia"`` (the default) sets R⁻¹ = ``bandwidth`` × M2*(q0)
+    [1/s], the same closed-loop bandwidth M2*⁻¹R⁻¹ on every coordinate (what a robot with light
+    wrists needs: a sampled loop is stable only while Δt λmax(M2*⁻¹R⁻¹) < 2); the other
+    defaults are the paper's α = 1 and Γ = 5.
     """
 
     model_config = _CONFIG
@@ -723,3 +767,32 @@ def read_spec(path: str | Path) -> tuple[ScenarioSpec, Path]:
             f"(at most {MAX_SPEC_NESTING})",
         ) from exc
     return validate_spec(data, str(p)), p.resolve().parent
+
+
+__all__ = [
+    "CONSTRAINT_KEYS",
+    "MAX_DESCRIPTION",
+    "MAX_NAMES",
+    "MAX_PATH",
+    "MAX_SPEC_BYTES",
+    "MAX_SPEC_NESTING",
+    "TRAJECTORY_KEYS",
+    "ComputedTorqueSpec",
+    "ConstraintSpec",
+    "ControllerSpec",
+    "DisturbanceSpec",
+    "InitialSpec",
+    "LinkSpec",
+    "NoiseSpec",
+    "PartitionSpec",
+    "PayloadSpec",
+    "PlantSpec",
+    "RobotSpec",
+    "RobustSpec",
+    "ScenarioSpec",
+    "SimulationSpec",
+    "TrajectorySpec",
+    "TwoLinkSpec",
+    "read_spec",
+    "validate_spec",
+]

@@ -6,7 +6,10 @@ Motion references (p = n − m position coordinates, values in rad or m):
   (Section V: x0 = −π/2, A = 0.9, ω = 1.26 rad/s), which starts at rest at x0;
 - :class:`SineReference`: :math:`x_0 + A \sin(\omega t + \varphi)`;
 - :class:`WaypointReference`: a C² cubic spline through joint-space waypoints, at rest at both
-  ends (``scipy.interpolate.CubicSpline`` with clamped ends), held after the last one.
+  ends (``scipy.interpolate.CubicSpline`` with clamped ends), held after the last one. A spec's
+  waypoints must start where the run starts, at x2(0) (within
+  :data:`WAYPOINT_START_TOLERANCE`), or be offsets from it (``relative = true``):
+  :func:`make_motion` refuses a first waypoint elsewhere, which would be a step.
 
 Force references (m constraint rows, newtons): :class:`ForceProfile`, a constant λd or a
 C² (quintic smoothstep) ramp from zero to λd over ``ramp_time`` seconds.
@@ -32,6 +35,9 @@ from .layout import take
 
 #: Kinds of packed motion (``MotionArrays.kind``).
 MOTION_COSINE, MOTION_SINE, MOTION_SPLINE = 0, 1, 2
+#: How far [rad or m] a spec's first waypoint may be from x2(0), per coordinate: the 4
+#: decimals ``inspect`` prints (−1.5708 for −π/2 is 3.7e-6 off) pass; a step does not.
+WAYPOINT_START_TOLERANCE = 1e-3
 
 
 class MotionSample(NamedTuple):
@@ -247,7 +253,12 @@ def _vector(value: float | Sequence[float] | np.ndarray, p: int, what: str) -> n
     return arr
 
 
-@dataclass(frozen=True)
+def _amplitude_text(amplitude: np.ndarray) -> str:
+    a = np.abs(np.asarray(amplitude, dtype=float))
+    return f"|A| <= {float(a.max()):.3g}" if a.size else "A = []"
+
+
+@dataclass(frozen=True, repr=False)
 class CosineReference(_Sampled):
     r"""The paper's :math:`x_{2d}(t) = x_0 + A\,(1 - \cos\omega t)`.
 
@@ -260,6 +271,12 @@ class CosineReference(_Sampled):
     start: np.ndarray
     amplitude: np.ndarray
     omega: float
+
+    def __repr__(self) -> str:
+        return (
+            f"CosineReference(p = {self.p}, omega = {self.omega:g} rad/s, "
+            f"{_amplitude_text(self.amplitude)})"
+        )
 
     @property
     def p(self) -> int:
@@ -274,7 +291,7 @@ class CosineReference(_Sampled):
         return MotionParts(MOTION_COSINE, float(self.omega), st, A, z, b, c)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SineReference(_Sampled):
     r""":math:`x_{2d}(t) = x_0 + A \sin(\omega t + \varphi)`.
 
@@ -290,6 +307,12 @@ class SineReference(_Sampled):
     omega: float
     phase: np.ndarray
 
+    def __repr__(self) -> str:
+        return (
+            f"SineReference(p = {self.p}, omega = {self.omega:g} rad/s, "
+            f"{_amplitude_text(self.amplitude)})"
+        )
+
     @property
     def p(self) -> int:
         """Number of position coordinates."""
@@ -304,7 +327,7 @@ class SineReference(_Sampled):
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class WaypointReference(_Sampled):
     """A C² cubic spline through waypoints, at rest at both ends, held after the last.
 
@@ -316,6 +339,10 @@ class WaypointReference(_Sampled):
     times: np.ndarray
     points: np.ndarray
     _spline: CubicSpline = field(init=False, repr=False, compare=False)
+
+    def __repr__(self) -> str:
+        t = np.asarray(self.times, dtype=float)
+        return f"WaypointReference({t.size} points over {t[-1]:g} s, p = {self.p})"
 
     def __post_init__(self) -> None:
         t = np.asarray(self.times, dtype=float)
@@ -374,7 +401,7 @@ class ForceProfile:
         return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class TaskReference:
     """The whole task: a motion reference for x2 and a force profile for λ.
 
@@ -385,6 +412,11 @@ class TaskReference:
 
     motion: MotionReference
     force: ForceProfile
+
+    def __repr__(self) -> str:
+        lam = np.array2string(np.asarray(self.force.value), precision=3)
+        ramp = f", ramp {self.force.ramp_time:g} s" if self.force.ramp_time > 0 else ""
+        return f"TaskReference({self.motion!r}; lambda_d = {lam} N{ramp})"
 
 
 def make_motion(
@@ -397,11 +429,21 @@ def make_motion(
     phase: float | Sequence[float] = 0.0,
     times: Sequence[float] | None = None,
     points: Sequence[Sequence[float]] | None = None,
+    relative: bool = False,
+    names: Sequence[str] | None = None,
 ) -> MotionReference:
     """Build a motion reference of ``kind`` ("cosine", "sine", "waypoints") for p coordinates.
 
+    For ``"waypoints"``, ``start`` is x2(0), where the run starts: the first point must be
+    within :data:`WAYPOINT_START_TOLERANCE` of it (per coordinate), or, with ``relative``, the
+    points are offsets from it (the first within the tolerance of 0).
+
+    Args:
+        names: The position coordinates' names, for messages (``x2[j]`` otherwise).
+
     Raises:
-        InvalidTrajectory: Unknown kind or malformed parameters.
+        InvalidTrajectory: Unknown kind or malformed parameters; waypoints that do not start
+            at x2(0) (one line naming the coordinate, its value and x2(0)).
     """
     start = _vector(start, p, "trajectory start")
     if not math.isfinite(omega):
@@ -424,5 +466,45 @@ def make_motion(
                 f"each waypoint needs {p} values (one per position coordinate), "
                 f"got shape {pts.shape}"
             )
+        label = list(names) if names is not None else [f"x2[{j}]" for j in range(p)]
+        first = pts[0] if relative else pts[0] - start
+        j = int(np.argmax(np.abs(first))) if np.all(np.isfinite(first)) else 0
+        if not abs(first[j]) <= WAYPOINT_START_TOLERANCE:
+            if relative:
+                problem = (
+                    f"the first relative waypoint moves {label[j]} by {first[j]:.6g} from "
+                    f"x2(0) = {start[j]:.6g}: offsets start at 0 (within "
+                    f"{WAYPOINT_START_TOLERANCE:g}), make the first point 0"
+                )
+            else:
+                problem = (
+                    f"the first waypoint puts {label[j]} at {pts[0, j]:.6g} but the run starts "
+                    f"at x2(0) = {start[j]:.6g} (off by {abs(first[j]):.3g} > "
+                    f"{WAYPOINT_START_TOLERANCE:g}, a step): start the points at x2(0), or set "
+                    "relative = true to give offsets from it"
+                )
+            raise InvalidTrajectory(problem)
+        if relative:
+            pts = pts + start
         return WaypointReference(np.asarray(times, dtype=float), pts)
     raise InvalidTrajectory(f"unknown trajectory kind {kind!r}; use cosine, sine or waypoints")
+
+
+__all__ = [
+    "MOTION_COSINE",
+    "MOTION_SINE",
+    "MOTION_SPLINE",
+    "WAYPOINT_START_TOLERANCE",
+    "CosineReference",
+    "ForceProfile",
+    "MotionArrays",
+    "MotionParts",
+    "MotionReference",
+    "MotionSample",
+    "SineReference",
+    "TaskReference",
+    "WaypointReference",
+    "make_motion",
+    "sample_force",
+    "sample_motion",
+]

@@ -114,3 +114,14 @@ def compare_with_kkt(
     c = terms.constraint
     kkt = solve_kkt(dyn.robot.model, terms.q, terms.v, tau, c.J, c.gamma)
     return relative_error(fwd.qdd, kkt.qdd), relative_error(fwd.lam, kkt.lam)
+
+
+__all__ = [
+    "KKTResult",
+    "compare_with_kkt",
+    "manifold_neighbours",
+    "relative_error",
+    "skew_residual",
+    "solve_kkt",
+    "tangent_velocity",
+]

@@ -6,6 +6,8 @@
   Lyapunov function (42) and the optimal term τ21 = −R⁻¹ r (53).
 - :mod:`~constrained_control.control.robust`: the Corless–Leitmann robust term τ22 (62) with a
   boundary layer εφ(t), and the smallest layer a sampled controller can realise.
+- :mod:`~constrained_control.control.sampling`: that limit read from the robot along the
+  reference (``epsilon = "auto"``), the coordinates too light for the rate, and the remedies.
 
 Bad gains raise :class:`InvalidGains` (a ``ConstrainedControlError``) naming the failed
 condition.
@@ -25,16 +27,30 @@ from constrained_control.control.robust import (
     chattering_limit,
     robust_term,
 )
+from constrained_control.control.sampling import (
+    LayerFloor,
+    LightCoordinateWarning,
+    SampledStabilityWarning,
+    layer_floor,
+    sampled_limit,
+    walk_reference,
+)
 
 __all__ = [
     "CONDITIONS",
     "BoundaryLayer",
     "InvalidGains",
+    "LayerFloor",
+    "LightCoordinateWarning",
     "RiccatiGains",
     "RobustTerm",
+    "SampledStabilityWarning",
     "chattering_limit",
     "gains_from_paper",
+    "layer_floor",
     "optimal_term",
     "robust_term",
+    "sampled_limit",
     "solve_riccati",
+    "walk_reference",
 ]

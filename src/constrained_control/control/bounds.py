@@ -47,7 +47,10 @@ def regressor_bound(T2, Y, theta_bound, alpha, margin, disturbance_bound):
     return margin * alpha * (math.sqrt(lumped) + math.sqrt(nt2) * disturbance_bound)
 
 
-@dataclass(frozen=True)
+__all__ = ["RegressorBound", "regressor_bound"]
+
+
+@dataclass(frozen=True, repr=False)
 class RegressorBound:
     """ρ from the regressor over a parameter box plus a disturbance bound.
 
@@ -62,6 +65,14 @@ class RegressorBound:
     disturbance_bound: float
     alpha: float
     margin: float = 1.2
+
+    def __repr__(self) -> str:
+        theta = np.asarray(self.theta_bound, dtype=float)
+        top = float(np.max(theta)) if theta.size else 0.0
+        return (
+            f"RegressorBound({theta.size} parameters, max bound {top:.3g}, disturbance <= "
+            f"{self.disturbance_bound:g} N m, alpha = {self.alpha:g}, margin = {self.margin:g})"
+        )
 
     def __post_init__(self) -> None:
         if not (self.margin >= 1.0 and math.isfinite(self.margin)):

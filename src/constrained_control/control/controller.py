@@ -78,6 +78,7 @@ from .gains import (
     optimal_term_into,
 )
 from .robust import LAYER_CODES, RobustTerm
+from .sampling import LayerFloor, chattering_advice
 
 __all__ = [
     "ChatteringWarning",
@@ -103,7 +104,14 @@ EIG_PERIOD = 50
 
 
 class ChatteringWarning(UserWarning):
-    """The boundary layer εφ(t) fell below what the sampled controller can realise."""
+    """The boundary layer εφ(t) fell below what the sampled controller can realise.
+
+    The message names the width, the limit ρ²Δt/(2λmin(M2*)), ρ and λmin(M2*) at that tick,
+    and the remedies that apply to this controller's settings
+    (:func:`~constrained_control.control.sampling.chattering_advice`). It is a prediction:
+    the oscillation starts from round-off and is seen in the torque log later (``metrics.json``'s
+    ``chattering_onset_s``).
+    """
 
 
 class ControlStep(NamedTuple):
@@ -846,11 +854,19 @@ class _FusedStep:
         self.chattering_time = t
         rho, width, lam = float(ctl.rho[0]), float(ctl.width[0]), float(ctl.m2_min[0])
         limit = rho * rho * self.dt / (2.0 * lam)
+        advice = ""
+        if self._robust is not None:
+            part = self.dynamics.partition
+            names = part.position_names if part is not None else []
+            auto = getattr(self, "auto_layer", None)
+            advice = "; " + chattering_advice(
+                self._robust, self.rate, width, limit, self._a.rw.M2.copy(), names, auto
+            )
         warnings.warn(
             f"t = {t:.3f} s: the robust term's boundary layer eps*phi(t) = {width:.3g} fell "
             f"below the sampled-stability limit rho^2 dt / (2 lambda_min(M2*)) = {limit:.3g} "
             f"(rho = {rho:.3g} N m, lambda_min(M2*) = {lam:.3g} kg m^2): the sampled controller "
-            "will chatter",
+            f"will chatter once round-off has grown{advice}",
             ChatteringWarning,
             stacklevel=4,
         )
@@ -874,7 +890,7 @@ class _FusedStep:
         raise StateError(f"the controller step failed ({KernelStatus(status).name})")
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, repr=False)
 class MnifController(_FusedStep):
     """The paper's controller: optimal (53) + robust (62) motion law (36), force PI loop (20).
 
@@ -887,6 +903,9 @@ class MnifController(_FusedStep):
         rate: Control rate [Hz] (the force integral's sample time is 1/rate).
         rho_bound: An online bound for ρ; None to use ``robust.rho``.
         name: A label for logs.
+        auto_layer: The automatic layer (``epsilon = "auto"``,
+            :func:`~constrained_control.control.sampling.layer_floor`) that set ``robust``'s ε,
+            or None; it words the remedies of a :class:`ChatteringWarning`.
 
     Attributes:
         chattering_time: Time [s] at which εφ(t) fell below the sampled-stability limit
@@ -901,7 +920,22 @@ class MnifController(_FusedStep):
     rate: float = 1000.0
     rho_bound: RegressorBound | None = None
     name: str = "mnif"
+    auto_layer: LayerFloor | None = None
     chattering_time: float | None = field(default=None, init=False)
+
+    def __repr__(self) -> str:
+        g = self.gains
+        rb = self.robust
+        if rb is None:
+            robust = "no robust term"
+        else:
+            rho = "online bound" if self.rho_bound is not None else f"{rb.rho:g} N m"
+            auto = " (auto)" if self.auto_layer is not None else ""
+            robust = f"rho = {rho}, eps = {rb.epsilon:.3g}{auto}, {rb.layer.kind} layer"
+        return (
+            f"MnifController({self.name}: {self.dynamics.robot.name}, p = {g.p}, "
+            f"{self.rate:g} Hz; alpha = {g.alpha:g}, K_lambda = {self.force_gain:g}; {robust})"
+        )
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rate, int | float) and math.isfinite(self.rate) and self.rate > 0):
@@ -924,7 +958,7 @@ class MnifController(_FusedStep):
         self._build(LAW_MNIF, self.gains, self.force_gain, self.robust, self.rho_bound, 0.0, 0.0)
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, repr=False)
 class ComputedTorqueController(_FusedStep):
     """Baseline: computed torque with a PD on x̃2 and the force feed-forward (no integral).
 
@@ -946,6 +980,12 @@ class ComputedTorqueController(_FusedStep):
     name: str = "computed_torque"
     chattering_time: float | None = field(default=None, init=False)
 
+    def __repr__(self) -> str:
+        return (
+            f"ComputedTorqueController({self.dynamics.robot.name}, {self.rate:g} Hz; "
+            f"kp = {self.kp:g}, kd = {self.kd:g})"
+        )
+
     def __post_init__(self) -> None:
         for what, value in (("kp", self.kp), ("kd", self.kd), ("rate", self.rate)):
             if not (math.isfinite(value) and value > 0):
@@ -953,7 +993,7 @@ class ComputedTorqueController(_FusedStep):
         self._build(LAW_COMPUTED_TORQUE, None, 1.0, None, None, float(self.kp), float(self.kd))
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, repr=False)
 class OpenLoopController:
     """Open-loop torques τ(t) with the controller interface (for plant checks).
 
@@ -966,6 +1006,9 @@ class OpenLoopController:
     torque: Callable[[float], np.ndarray]
     name: str = "open_loop"
     chattering_time: float | None = field(default=None, init=False)
+
+    def __repr__(self) -> str:
+        return f"OpenLoopController({self.dynamics.robot.name})"
 
     def reset(self, q0: np.ndarray) -> None:
         """Freeze the partition chosen at q0."""

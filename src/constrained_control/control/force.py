@@ -76,3 +76,9 @@ class ForceLoop:
         force_loop_update(integral, lam_d_, lam_, float(dt), float(self.gain), out)
         self.integral = integral
         return out
+
+
+__all__ = [
+    "ForceLoop",
+    "force_loop_update",
+]

@@ -71,6 +71,8 @@ CONDITIONS: dict[str, str] = {
     "residual": "the solved gains do not satisfy eq. (46) or S R S = Q22 (ill-conditioned)",
     "boundary_layer": "an invalid boundary layer φ(t) (kind, rate or floor)",
     "robust_parameter": "an invalid robust-term parameter (ε ≤ 0, ρ < 0, Δt ≤ 0 ...)",
+    "sampled_stability": "the optimal term alone is unstable at the control rate "
+    "(Δt λmax(M2*⁻¹R⁻¹) ≥ 2), so no boundary layer is wide enough",
 }
 
 #: Residual of (46) (relative to max(1, ‖Q‖)) above which a solution is a bug, not roundoff.
@@ -198,7 +200,7 @@ def _check_hurwitz(T12: FloatArray, alpha: float, what: str) -> None:
 # the gains
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class RiccatiGains:
     r"""A solution (T11, T12, K) of the algebraic Riccati equation (46) with its weights.
 
@@ -243,6 +245,17 @@ class RiccatiGains:
                 )
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
+
+    def __repr__(self) -> str:
+        def span(A: FloatArray) -> str:
+            w = np.linalg.eigvals(A).real
+            lo, hi = float(w.min()), float(w.max())
+            return f"{lo:.3g}" if math.isclose(lo, hi, rel_tol=1e-9) else f"{lo:.3g}..{hi:.3g}"
+
+        return (
+            f"RiccatiGains(p = {self.p}, alpha = {self.alpha:g}, eig T12 = {span(self.T12)}, "
+            f"eig Rinv = {span(self.Rinv)}, eig K = {span(self.K)})"
+        )
 
     @property
     def p(self) -> int:
@@ -688,11 +701,16 @@ def gains_from_paper(
             )
         K_ = _sym(K_)
     if not _is_pd(K_):
+        if K is None:
+            fix = (
+                "this is the default K = sym(α R⁻¹Γ): R⁻¹ and Γ are too far from commuting; "
+                "give K (symmetric ≻ 0) or choose Γ = γ I"
+            )
+        else:
+            fix = "choose K ≻ 0, or drop K for the default sym(α R⁻¹Γ)"
         raise InvalidGains(
             "K_not_spd",
-            f"K is not positive definite (smallest eigenvalue {_min_eig(K_):.6g} ≤ 0); "
-            f"choose K ≻ 0 (the default K = sym(α R⁻¹Γ) is positive definite when R⁻¹Γ "
-            f"is symmetric positive definite)",
+            f"K is not positive definite (smallest eigenvalue {_min_eig(K_):.6g} ≤ 0); {fix}",
         )
     Q_ = np.empty((2 * size, 2 * size))
     Q_[:size, :size] = a * a * Ri

@@ -220,7 +220,10 @@ def chattering_limit(alpha: float, rho: float, dt: float, m2_min_eig: float) -> 
     conventions §4 prints :math:`\alpha\rho^2\Delta t/(2\lambda_{\min})`, which agrees only at
     α = 1; ``alpha`` is validated and kept in the signature for callers written against it.
     The optimal term's gain tightens the limit slightly, to
-    :math:`\rho^2\Delta t / (2\lambda_{\min}(M_2^*) - \Delta t\,\lambda_{\max}(R^{-1}))`.
+    :math:`\rho^2\Delta t / (2\lambda_{\min}(M_2^*) - \Delta t\,\lambda_{\max}(R^{-1}))`
+    (in general :math:`\rho^2\Delta t/(\lambda_{\min}(M_2^*)(2 - \Delta t\,\lambda_{\max}
+    (M_2^{*-1}R^{-1})))`, :func:`constrained_control.control.sampling.sampled_limit`, which
+    ``epsilon = "auto"`` uses along the reference).
     The paper's arm (ρ = 11, Δt = 1 ms, λmin(M2*) = 1 kg·m²): 0.0605.
 
     Args:

@@ -4,6 +4,13 @@ Norms are over the position coordinates (for position errors, rad or m) and over
 constraint rows (for force errors, N); ``*_final`` is the maximum over the last 20 % of the
 run's ticks; RMS is over all ticks.
 
+Chattering is reported twice: ``chattering_predicted_s``, when the controller predicted it
+(the boundary layer εφ(t) crossing the sampled-stability limit ρ²Δt/(2λmin(M2*)), conventions
+§4), and ``chattering_onset_s``, when the torque log shows it (:func:`chattering_onset`). The
+two differ: below the limit the sampled loop inside the layer is unstable, but the
+oscillation starts from round-off and needs time to grow (the paper's run: predicted at
+0.503 s, seen at 1.023 s).
+
 A task-space run (``[trajectory] space = "task"``) logs the desired and actual tool points
 ``p_d``, ``p_tool`` (k, 3) [m] and, with a tool ``axis``, ``axis_error`` (k,) [rad]; its
 metrics add ``task_position_error_rms`` and ``task_position_error_final`` [m] (the distance
@@ -20,6 +27,62 @@ import numpy as np
 from ..simulation.simulate import SimulationResult
 
 FINAL_FRACTION = 0.2
+#: Chattering detector (:func:`chattering_onset`): consecutive alternating ticks needed.
+CHATTER_WINDOW = 20
+#: Chattering detector: the alternating amplitude must exceed this fraction of the joint's
+#: peak |τ| over the run.
+CHATTER_FRACTION = 0.01
+
+
+def chattering_onset(
+    t: np.ndarray,
+    tau: np.ndarray,
+    window: int = CHATTER_WINDOW,
+    fraction: float = CHATTER_FRACTION,
+) -> float | None:
+    r"""When the torque log starts to chatter [s], or None if it never does.
+
+    A sampled loop that is unstable inside the boundary layer flips r, and with it τ, at every
+    sample: τ_j ≈ c + A(−1)^k. The detector looks for exactly that signature, joint by joint:
+
+    - tick k (1 ≤ k ≤ N − 2) *alternates* on joint j when the torque steps before and after it
+      have opposite signs, :math:`(	au_{k+1} - 	au_k)(	au_k - 	au_{k-1}) < 0`, with an
+      alternating amplitude :math:`a_k = |	au_{k+1} - 2	au_k + 	au_{k-1}|/4` (exactly A for
+      c + A(−1)^k) above ``fraction`` (1 %) of that joint's peak |τ| over the run;
+    - the onset is the time of the first tick that begins ``window`` (20) consecutive
+      alternating ticks on one joint.
+
+    A smooth torque never alternates (its second difference is O(τ̈ Δt²)); a start-up
+    transient alternates a few ticks at most; white noise alternates 20 times in a row with
+    probability 2⁻¹⁹ ≈ 2e-6 per tick, and only counts when it is 1 % of the peak torque.
+
+    Args:
+        t: (N,) tick times [s].
+        tau: (N, n) joint torques [N m].
+        window: Consecutive alternating ticks needed (≥ 2).
+        fraction: Threshold on the alternating amplitude, as a fraction of the peak |τ_j|.
+
+    Returns:
+        The onset time [s], or None.
+    """
+    tau = np.asarray(tau, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if tau.ndim != 2 or tau.shape[0] < window + 2 or window < 2:
+        return None
+    with np.errstate(all="ignore"):
+        d = np.diff(tau, axis=0)  # (N-1, n): d[i] = τ[i+1] − τ[i]
+        alternating = d[1:] * d[:-1] < 0.0  # tick i+1
+        amplitude = np.abs(d[1:] - d[:-1]) / 4.0
+        peak = np.max(np.abs(np.where(np.isfinite(tau), tau, 0.0)), axis=0)
+        flags = alternating & (amplitude > fraction * peak) & (peak > 0.0)
+    kernel = np.ones(window, dtype=int)
+    first: int | None = None
+    for j in range(tau.shape[1]):
+        runs = np.convolve(flags[:, j].astype(int), kernel, mode="valid")
+        hits = np.flatnonzero(runs == window)
+        if hits.size and (first is None or hits[0] < first):
+            first = int(hits[0])
+    return None if first is None else float(t[first + 1])
 
 
 def _final_slice(n: int) -> slice:
@@ -33,7 +96,9 @@ def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[st
     ``force_error_rms``, ``force_error_final`` [N], ``constraint_violation_max`` [m] (drift
     before projection), ``torque_peak`` (per joint, N m), ``torque_total_variation`` (per joint
     and ``torque_total_variation_sum``: Σ|τ_k+1 − τ_k|, a chattering measure, N m),
-    ``lyapunov_initial``/``lyapunov_final`` [J], ``chattering_time`` [s or null], ``steps``,
+    ``lyapunov_initial``/``lyapunov_final`` [J], ``chattering_predicted_s`` (the controller's
+    prediction) and ``chattering_onset_s`` (:func:`chattering_onset` on the torque log) [s or
+    null], ``steps``,
     ``sim_time_s``, ``wall_time_s``, ``realtime_factor`` (simulated s per wall s); for a
     task-space run also ``task_position_error_rms``, ``task_position_error_final`` [m] and,
     with a tool axis, ``task_orientation_error_max`` [rad] (:func:`task_metrics`).
@@ -75,7 +140,8 @@ def _compute(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]
         torque_total_variation_sum=float(tv.sum()),
         lyapunov_initial=finite(V[0]),
         lyapunov_final=finite(V[-1]),
-        chattering_time=result.chattering_time,
+        chattering_predicted_s=result.chattering_time,
+        chattering_onset_s=chattering_onset(log["t"], tau),
         sim_time_s=sim_time,
         wall_time_s=float(result.wall_time),
         realtime_factor=float(sim_time / result.wall_time) if result.wall_time > 0 else None,
@@ -135,3 +201,14 @@ def json_safe(value: Any, path: str = "", found: list[str] | None = None) -> Any
     if value is None or isinstance(value, str):
         return value
     return str(value)
+
+
+__all__ = [
+    "CHATTER_FRACTION",
+    "CHATTER_WINDOW",
+    "FINAL_FRACTION",
+    "chattering_onset",
+    "compute_metrics",
+    "json_safe",
+    "task_metrics",
+]

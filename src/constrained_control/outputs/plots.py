@@ -392,3 +392,20 @@ def write_figures(
         draw_figure(draw, out_dir / name)
         paths.append(out_dir / name)
     return paths
+
+
+__all__ = [
+    "DESIRED_STYLE",
+    "MARGIN",
+    "TRANSIENT_FRACTION",
+    "Limits",
+    "build_figures",
+    "draw_figure",
+    "figure_builders",
+    "figure_name",
+    "figure_writers",
+    "path_view",
+    "robust_limits",
+    "task_path_figure",
+    "write_figures",
+]

@@ -4,3 +4,5 @@
 inertial parameters differ from the nominal one (random draws in an uncertainty box, explicit
 overrides, an unknown payload), so every run can be replayed from the file it wrote.
 """
+
+__all__: list[str] = []

@@ -490,7 +490,7 @@ def rk4_stage(stage, h, pw):
 
 
 # ------------------------------------------------------------------------------- class
-@dataclass(eq=False)
+@dataclass(eq=False, repr=False)
 class TruthPlant:
     """The real robot held on its constraint, driven by τ + p(t).
 
@@ -508,6 +508,13 @@ class TruthPlant:
     constraints: Sequence[FrameConstraint]
     disturbance: Disturbance = field(default_factory=Disturbance)
     baumgarte: float = 0.0
+
+    def __repr__(self) -> str:
+        return (
+            f"TruthPlant({self.robot.name}: nv = {self.robot.nv}, "
+            f"{'; '.join(self.constraint.labels)}, disturbance {self.disturbance.kind}, "
+            f"baumgarte = {self.baumgarte:g} rad/s)"
+        )
 
     def __post_init__(self) -> None:
         from .. import compiled
@@ -697,3 +704,16 @@ class TruthPlant:
     def describe(self) -> dict[str, Any]:
         """A JSON-friendly summary."""
         return {"robot": self.robot.name, "m": self.m, "baumgarte": self.baumgarte}
+
+
+__all__ = [
+    "Disturbance",
+    "MeasurementNoise",
+    "PlantEvaluation",
+    "TruthPlant",
+    "baumgarte_drift",
+    "constrained_acceleration",
+    "disturbance_torque",
+    "rk4_stage",
+    "total_torque",
+]

@@ -373,3 +373,10 @@ def _scipy_period(
     q, v = sol.y[:nv, -1].copy(), sol.y[nv:, -1].copy()
     plant.evaluate(t + dt, q, v, tau)
     return q, v
+
+
+__all__ = [
+    "SimulationResult",
+    "SimulationSettings",
+    "simulate",
+]

@@ -6,3 +6,5 @@
 - :mod:`~constrained_control.viz.server`: a meshcat server bound to 127.0.0.1.
 - :mod:`~constrained_control.viz.live`, :mod:`~constrained_control.viz.replay`.
 """
+
+__all__: list[str] = []

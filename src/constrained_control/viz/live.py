@@ -60,3 +60,9 @@ class LiveView:
         lag = self._wall0 + t / self.speed - time.perf_counter()
         if lag > 0:
             time.sleep(lag)
+
+
+__all__ = [
+    "FPS",
+    "LiveView",
+]

@@ -193,3 +193,11 @@ function cc_overlay_install(viewer) {
   window.cc_overlay = {state: state, seek: seek, toggle: toggle};
 }
 """.replace("__CC_SPEEDS__", json.dumps(list(SPEEDS))).replace("__CC_LEGEND_PATH__", LEGEND_PATH)
+
+__all__ = [
+    "LEGEND_PATH",
+    "OVERLAY_CSS",
+    "OVERLAY_JS",
+    "SPEEDS",
+    "legend_json",
+]

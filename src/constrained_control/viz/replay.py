@@ -173,3 +173,15 @@ def inline_html(
         f'<iframe srcdoc="{srcdoc}" style="width: 100%; height: 100%; border: none"></iframe>'
         "</div>"
     )
+
+
+__all__ = [
+    "FORCE_DRAW_LIMIT",
+    "FPS",
+    "MAX_REPLAY_FRAMES",
+    "build_animation",
+    "frame_rows",
+    "inline_html",
+    "replay_fps",
+    "write_replay_html",
+]

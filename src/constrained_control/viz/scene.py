@@ -361,3 +361,17 @@ def set_camera(vis: Any, target: np.ndarray, eye: np.ndarray) -> None:
     vis["/Cameras/default/rotated/<object>"].set_property(
         "position", [float(rel[0]), float(rel[2]), float(-rel[1])]
     )
+
+
+__all__ = [
+    "ACTUAL_COLOR",
+    "DESIRED_COLOR",
+    "FORCE_COLOR",
+    "SURFACE_COLOR",
+    "Drawn",
+    "TaskScene",
+    "arrow_transforms",
+    "contact_force",
+    "draw_constraint",
+    "set_camera",
+]

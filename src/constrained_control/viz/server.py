@@ -296,3 +296,13 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
+
+__all__ = [
+    "LOOPBACK",
+    "LoopbackServer",
+    "allowed_hosts",
+    "handle_termination",
+    "live_page",
+    "main",
+    "parent_gone",
+]

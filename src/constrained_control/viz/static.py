@@ -117,3 +117,9 @@ class StaticWindow:
 def static_visualizer(title: str = "constrained-control") -> meshcat.Visualizer:
     """A ``meshcat.Visualizer`` that records into a :class:`StaticWindow`."""
     return meshcat.Visualizer(window=StaticWindow(title))
+
+
+__all__ = [
+    "StaticWindow",
+    "static_visualizer",
+]
