@@ -100,6 +100,9 @@ def test_simulate_prints_metrics_table(constant_run: tuple[Path, str, str]) -> N
     assert re.search(r"(?m)^\s+status\s+ok\b", stdout), stdout
     value = re.search(r"(?m)^\s+position_error_final\s+(\S+) rad", stdout)
     assert value and float(value.group(1)) <= 1e-3  # measured 3.0e-4 rad
+    # the constant layer never chatters: neither predicted nor seen, said in words
+    for key in ("chattering_predicted_s", "chattering_onset_s"):
+        assert re.search(rf"(?m)^\s+{key}\s+never$", stdout), (key, stdout)
 
 
 def test_simulate_writes_metrics_json(constant_run: tuple[Path, str, str]) -> None:

@@ -9,6 +9,7 @@ import pkgutil
 import types
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import constrained_control as cc
@@ -80,7 +81,10 @@ def test_public_objects_have_short_reprs(experiment) -> None:
         assert "\n" not in text and len(text) <= 200, (type(obj).__name__, len(text), text[:300])
     for obj in objects[:7]:
         assert "ur5" in repr(obj), repr(obj)
-    assert "alpha = 1" in repr(e.controller.gains) and "eig K = 100" in repr(e.controller.gains)
+    g = e.controller.gains
+    k = np.linalg.eigvalsh(0.5 * (g.K + g.K.T))  # the spec's Gamma = 10, R^-1 = 40 M2*(q0)
+    assert "alpha = 1" in repr(g) and "eig T12 = 10," in repr(g)
+    assert f"eig K = {k[0]:.3g}..{k[-1]:.3g})" in repr(g)
     assert "rho = online bound" in repr(e.controller)
 
 

@@ -198,6 +198,43 @@ def test_xarm_wrist_is_named_with_the_trade_off() -> None:
     assert f"{rate:.3g} Hz" in text
 
 
+def test_xarm_runs_ok_with_defaults_and_the_trade_off_holds() -> None:
+    """The issue's "done when": the xArm7 spec, no gains given, runs ok at 1 kHz with a bounded
+    error and no chattering. The numbers the warning promises for each remedy hold: locking
+    joint7 gives the layer it states (no warning then) and a smaller error; a 4× rate gives a
+    4× thinner layer (ℓ ∝ Δt, up to the (2 − Δt β) factor). Measured: 0.071 rad, 0.009 N;
+    locked: ε 32.6 against the promised 32.7, 0.011 rad; 4 kHz: ε 184 = 747/4.06."""
+    from constrained_control.outputs import compute_metrics
+
+    d = spec(XARM)
+    with pytest.warns(LightCoordinateWarning):
+        exp = build_experiment(scenario(d, XARM))
+    assert exp.settings.duration == 10.0 and exp.settings.rate == 1000.0
+    auto = exp.description["layer_auto"]
+    result = exp.run()
+    m = compute_metrics(result, exp.scenario.robot.joint_names)
+    assert m["status"] == "ok"
+    assert m["position_error_final"] <= 0.1 and m["force_error_final"] <= 0.05
+    assert m["chattering_predicted_s"] is None and m["chattering_onset_s"] is None
+
+    locked = spec(XARM)
+    locked["robot"]["locked_joints"] = ["joint7"]
+    locked["initial"]["q"] = locked["initial"]["q"][:6]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LightCoordinateWarning)
+        exp7 = build_experiment(scenario(locked, XARM))
+    assert exp7.controller.robust.epsilon == pytest.approx(auto["width_without"], rel=0.05)
+    m7 = compute_metrics(exp7.run(), exp7.scenario.robot.joint_names)
+    assert m7["status"] == "ok"
+    assert m7["position_error_final"] <= 0.5 * m["position_error_final"]
+
+    fast = spec(XARM)
+    fast["controller"]["rate"] = 4000.0
+    with pytest.warns(LightCoordinateWarning):
+        exp4 = build_experiment(scenario(fast, XARM))  # the same reference, walked only
+    assert exp4.controller.robust.epsilon == pytest.approx(auto["width"] / 4.0, rel=0.03)
+
+
 def test_light_wrists_that_leave_a_useful_bound_do_not_warn() -> None:
     """The UR5 on its sphere with epsilon = "auto": its wrists are light (locking wrist_1 and
     wrist_3 would thin the layer 15×) but the layer still bounds |x̃2| by ε/(ρ Γ) = 0.16 rad,

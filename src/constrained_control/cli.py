@@ -342,6 +342,9 @@ def _metrics_table(m: dict[str, object]) -> str:
     lines = []
     for key, unit in keys:
         val = m.get(key)
+        if val is None and key.startswith("chattering_"):
+            lines.append(f"  {key:28s} {'never':>12s}")
+            continue
         text = f"{val:.4g}" if isinstance(val, float) else str(val)
         lines.append(f"  {key:28s} {text:>12s} {unit}")
     peaks = m.get("torque_peak")

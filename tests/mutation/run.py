@@ -14,7 +14,8 @@ Mutants:
   the check confirms H = 0 on random samples and lists it as such;
 - in a copy of the sources: a 0.1 % perturbation of each of T2, Ṫ2, C2*, τ22 (the paper's
   eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, the Cholesky factor
-  of the KKT solve, Baumgarte's sign).
+  of the KKT solve, Baumgarte's sign), the sampled-stability limit of ``epsilon = "auto"``
+  and the chattering detector's amplitude.
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (the compiled functions run as Python: the same
 source, no compilation per mutant), first unmutated (they must pass), then once per mutant
@@ -52,6 +53,11 @@ TESTS = [
     "tests/test_controller.py",
     "tests/test_plant.py",
     "tests/test_two_link.py",
+    # the formulas read off the robot and the torque log (no compiled code, seconds each)
+    "tests/test_sampling.py::test_limit_is_the_edge_of_the_sampled_map",
+    "tests/test_sampling.py::test_light_coordinates_follow_the_inertia",
+    "tests/test_metrics.py::test_detector_finds_a_known_onset_exactly",
+    "tests/test_metrics.py::test_detector_follows_a_growing_oscillation",
 ]
 
 
@@ -141,6 +147,21 @@ SOURCE_MUTANTS = [
         path="constrained_control/simulation/plant.py",
         old="pw.drift[i] = cw.gamma[i] + k1 * jv + k2 * cw.phi[i]",
         new="pw.drift[i] = cw.gamma[i] + k1 * jv - k2 * cw.phi[i]",
+    ),
+    Mutant(
+        "sampled-limit",
+        "the sampled-stability limit without the optimal term's share, ρ²Δt/(2λmin) for "
+        'ρ²Δt/(λmin(2 − Δt β)) (epsilon = "auto" a few % too thin)',
+        path="constrained_control/control/sampling.py",
+        old="return rho * rho * dt / (lambda_min * room)",
+        new="return rho * rho * dt / (lambda_min * 2.0)",
+    ),
+    Mutant(
+        "chatter-amplitude",
+        "the chattering detector's alternating amplitude |Δ²τ|/2 for |Δ²τ|/4 (twice A)",
+        path="constrained_control/outputs/metrics.py",
+        old="amplitude = np.abs(d[1:] - d[:-1]) / 4.0",
+        new="amplitude = np.abs(d[1:] - d[:-1]) / 2.0",
     ),
 ]
 

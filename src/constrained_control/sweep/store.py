@@ -63,7 +63,7 @@ def _sql_type(value: Any) -> str:
         return "REAL"
     if isinstance(value, str):
         return "TEXT"
-    return "REAL"  # a metric that is null for this run (chattering_time ...)
+    return "REAL"  # a metric that is null for this run (chattering_onset_s ...)
 
 
 class SweepStore:

@@ -241,7 +241,7 @@ def simulate_row(
             reference_condition=reference_condition,
         )
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # chattering is in the metrics (chattering_time)
+            warnings.simplefilter("ignore")  # chattering: the metrics have it (predicted, onset)
             result = exp.run()
         metrics = compute_metrics(result, robot.joint_names)
     except ConstrainedControlError as exc:
