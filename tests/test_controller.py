@@ -201,9 +201,13 @@ def test_online_rho_bounds_the_true_uncertainty(spec):
     dn, dt_ = nominal.createData(), true.createData()
     dyn = exp.controller.dynamics
     rng = np.random.default_rng(3)
-    worst = 0.0
+    worst, used = 0.0, 0
     for _ in range(50):
-        q = dyn.solve_omega(exp.scenario.q0 + 0.1 * rng.normal(size=dyn.n)).q
+        rep = dyn.solve_omega(exp.scenario.q0 + 0.1 * rng.normal(size=dyn.n))
+        if not rep.converged:  # q2 with no Ω(q2) nearby: not a state of the constrained robot
+            continue
+        used += 1
+        q = rep.q
         v = tangent_velocity(dyn, q, rng.normal(size=dyn.n - dyn.m))
         a = rng.normal(size=dyn.n) * 3
         terms = dyn.compute(q, v)
@@ -212,5 +216,6 @@ def test_online_rho_bounds_the_true_uncertainty(spec):
         p = exp.plant.disturbance.torque(rng.uniform(0, 5))
         w = exp.controller.gains.alpha * (terms.T2.T @ (p - mismatch))
         worst = max(worst, float(np.linalg.norm(w)) / rho)
-    print(spec, "max |w| / rho", worst)
+    print(spec, "max |w| / rho", worst, "states", used)
+    assert used >= 40
     assert 0.05 < worst <= 1.0  # a real, not vacuous, bound
