@@ -194,7 +194,6 @@ function cc_overlay_install(viewer) {
 }
 """.replace("__CC_SPEEDS__", json.dumps(list(SPEEDS))).replace("__CC_LEGEND_PATH__", LEGEND_PATH)
 
-
 _PAGE = """<!DOCTYPE html>
 <html>
 <head><meta charset="utf-8"><title>{title}</title>
@@ -236,3 +235,13 @@ def viewer_page(title: str, viewer_script: str, body_script: str) -> str:
         overlay_js=OVERLAY_JS,
         body_script=body_script,
     )
+
+
+__all__ = [
+    "LEGEND_PATH",
+    "OVERLAY_CSS",
+    "OVERLAY_JS",
+    "SPEEDS",
+    "legend_json",
+    "viewer_page",
+]
