@@ -26,11 +26,11 @@ import re
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -38,6 +38,7 @@ import pinocchio as pin
 from . import _validate as arg
 from .errors import (
     InconsistentInertia,
+    InvalidArgument,
     JointNotFound,
     ModelTooLarge,
     RobotLoadError,
@@ -283,7 +284,8 @@ class Robot:
         package_dirs: Folders searched for ``package://`` and relative mesh paths.
         locked_joints: Names of the joints locked at their reference position.
         full_model: The model before locking.
-        q_reference: Configuration of ``full_model`` at which locked joints are held.
+        q_reference: Configuration of ``full_model`` at which locked joints are held (a locked
+            joint's value there is its :attr:`locked_values` entry; the others are zero).
         urdf_text: The URDF text the model was built from.
         allowed_roots: The folders its meshes and textures may be read from (symbolic
             links resolved; see :mod:`constrained_control.mesh_paths`). Empty: the URDF's
@@ -299,6 +301,18 @@ class Robot:
     q_reference: np.ndarray | None = None
     urdf_text: str | None = None
     allowed_roots: tuple[Path, ...] = ()
+    locked_values: tuple[float, ...] = ()
+
+    @property
+    def locked(self) -> dict[str, float]:
+        """Locked joint name → the value it is locked at [rad or m] (0 for the list form)."""
+        values = self.locked_values or (0.0,) * len(self.locked_joints)
+        return dict(zip(self.locked_joints, values, strict=True))
+
+    @property
+    def limits(self) -> JointLimits:
+        """The URDF's joint limits of :attr:`model` (after locking); see :func:`joint_limits`."""
+        return joint_limits(self.model)
 
     @property
     def nq(self) -> int:
@@ -416,6 +430,131 @@ class Robot:
         return geom
 
 
+_LOCKED = "a list of joint names or a mapping name -> value [rad or m]"
+
+
+def _locked_argument(value: object) -> dict[str, float]:
+    """``locked_joints`` as name → value: a list of names locks at zero."""
+    if isinstance(value, Mapping):
+        out: dict[str, float] = {}
+        for name, x in value.items():
+            if not isinstance(name, str):
+                raise InvalidArgument("locked_joints", _LOCKED, value)
+            if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+                raise InvalidArgument("locked_joints", _LOCKED, value)
+            out[name] = float(x)
+        return out
+    return dict.fromkeys(arg.strings(value, "locked_joints"), 0.0)
+
+
+def locked_configuration(full: pin.Model, locked: Mapping[str, float], label: str) -> np.ndarray:
+    """The configuration of ``full`` at which ``locked`` joints are held (the others at zero).
+
+    A revolute or prismatic joint takes its value [rad or m]; a continuous joint (nq = 2)
+    its angle as (cos, sin); any other joint only 0 (its neutral configuration).
+
+    Raises:
+        JointNotFound: A name the model's movable joints do not have.
+        RobotLoadError: A value that is not finite, outside the joint's position limits
+            (when the URDF gives lower < upper), or nonzero for a multi-DOF joint.
+    """
+    q = np.asarray(pin.neutral(full), dtype=float)
+    movable = [str(n) for n in list(full.names)[1:]]
+    for joint, value in locked.items():
+        if joint not in movable:
+            raise JointNotFound(joint, movable)
+        if not math.isfinite(value):
+            raise RobotLoadError(
+                label, f"joint {echo(joint)} is locked at {value}; give a finite value"
+            )
+        if value == 0.0:
+            continue
+        j = int(full.getJointId(joint))
+        nq, nv, iq = int(full.nqs[j]), int(full.nvs[j]), int(full.idx_qs[j])
+        if nv != 1 or nq not in (1, 2):
+            raise RobotLoadError(
+                label,
+                f"joint {echo(joint)} has {nv} degrees of freedom: it can be locked at 0 only "
+                "(its neutral configuration); list it without a value",
+            )
+        if nq == 2:  # continuous: (cos, sin)
+            q[iq : iq + 2] = [math.cos(value), math.sin(value)]
+            continue
+        lo, hi = float(full.lowerPositionLimit[iq]), float(full.upperPositionLimit[iq])
+        if lo < hi and not lo - 1e-12 <= value <= hi + 1e-12:
+            raise RobotLoadError(
+                label,
+                f"joint {echo(joint)} is locked at {value:.6g}, outside its position limits "
+                f"[{lo:.6g}, {hi:.6g}]; lock it inside them",
+            )
+        q[iq] = value
+    return q
+
+
+class JointLimits(NamedTuple):
+    """A model's joint limits per velocity coordinate (nv,), as the URDF gives them, with
+    "no limit" written as infinity.
+
+    The URDF's ``<limit lower upper velocity effort>``: a joint whose ``lower`` is not below
+    its ``upper`` (both absent: 0 and 0) has no position limit (±inf); a ``velocity`` or
+    ``effort`` that is zero, absent or not finite is no limit (inf). Pinocchio's "unlimited"
+    values (±1.8e308) count as no limit too.
+
+    Attributes:
+        lower: Lower position limits [rad or m].
+        upper: Upper position limits [rad or m].
+        velocity: Velocity limits |q̇| [rad/s or m/s].
+        effort: Effort limits |τ| [N m or N] (the drives' saturation).
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+    @classmethod
+    def none(cls, nv: int) -> JointLimits:
+        """No limits at all (``[robot] limits = false``)."""
+        inf = np.full(nv, np.inf)
+        return cls(-inf, inf.copy(), inf.copy(), inf.copy())
+
+    @property
+    def any(self) -> bool:
+        """Whether any joint has any limit."""
+        return bool(
+            np.any(np.isfinite(self.lower))
+            or np.any(np.isfinite(self.upper))
+            or np.any(np.isfinite(self.velocity))
+            or np.any(np.isfinite(self.effort))
+        )
+
+
+_UNLIMITED = 1e300
+
+
+def joint_limits(model: pin.Model) -> JointLimits:
+    """The joint limits of ``model`` (see :class:`JointLimits` for absent and zero limits).
+
+    Only one-coordinate joints (nq = nv) are modelled here, as everywhere in the toolkit, so
+    the position limits are indexed like v.
+    """
+    nv = int(model.nv)
+    lo = np.asarray(model.lowerPositionLimit, dtype=float).copy()
+    hi = np.asarray(model.upperPositionLimit, dtype=float).copy()
+    vel = np.asarray(model.velocityLimit, dtype=float).copy()
+    eff = np.asarray(model.effortLimit, dtype=float).copy()
+    if lo.size != nv:  # nq != nv: no position limits per velocity coordinate
+        lo, hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+    ranged = np.isfinite(lo) & np.isfinite(hi) & (lo < hi)
+    lo = np.where(ranged & (lo > -_UNLIMITED), lo, -np.inf)
+    hi = np.where(ranged & (hi < _UNLIMITED), hi, np.inf)
+
+    def positive(x: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(x) & (x > 0.0) & (x < _UNLIMITED), x, np.inf)
+
+    return JointLimits(lo, hi, positive(vel), positive(eff))
+
+
 def _check_nq_equals_nv(model: pin.Model, path: str) -> None:
     bad = [
         str(model.names[i])
@@ -434,7 +573,7 @@ def load_robot(
     urdf: str | Path | None = None,
     *,
     example: str | None = None,
-    locked_joints: Sequence[str] = (),
+    locked_joints: Sequence[str] | Mapping[str, float] = (),
     gravity: Sequence[float] | np.ndarray | None = None,
     package_dirs: Sequence[str | Path] = (),
     base_dir: str | Path | None = None,
@@ -445,7 +584,8 @@ def load_robot(
         urdf: Path of a URDF file; relative paths are taken relative to ``base_dir``.
         example: Name of an example-robot-data robot (``"ur5"``, ``"panda"`` ...); exactly
             one of ``urdf`` and ``example`` must be given.
-        locked_joints: Joint names to lock at zero (e.g. the Panda's fingers).
+        locked_joints: Joint names to lock at zero (e.g. the Panda's fingers), or a mapping
+            name → value [rad or m] locking each joint at its value (:func:`locked_configuration`).
         gravity: Gravity vector (3,) [m/s²] overriding Pinocchio's default (0, 0, −9.81).
         package_dirs: Extra folders to resolve ``package://`` mesh paths.
         base_dir: Folder relative paths are resolved against (the spec file's folder; the
@@ -464,13 +604,15 @@ def load_robot(
             (:func:`check_nominal_inertias`).
         UnknownExampleRobot: Unknown example name.
         JointNotFound: A locked joint that the model does not have.
+        RobotLoadError: A locked value that is not finite, outside the joint's position
+            limits, or given for a joint of more than one degree of freedom.
         UnsupportedModel: Joints with nq != nv left unlocked.
         InvalidArgument: An argument of the wrong type, or a gravity that is not 3 finite
             numbers.
     """
     urdf_path = arg.path(urdf, "urdf", optional=True)
     example = arg.string(example, "example", optional=True)
-    locked = arg.strings(locked_joints, "locked_joints")
+    locked = _locked_argument(locked_joints)
     g = arg.vector(gravity, "gravity", 3) if gravity is not None else None
     extra_dirs = arg.paths(package_dirs, "package_dirs")
     base_arg = arg.path(base_dir, "base_dir", optional=True)
@@ -528,7 +670,7 @@ def robot_from_urdf_text(
     *,
     path: Path | None = None,
     name: str | None = None,
-    locked_joints: Sequence[str] = (),
+    locked_joints: Sequence[str] | Mapping[str, float] = (),
     gravity: Sequence[float] | np.ndarray | None = None,
     package_dirs: Sequence[Path] = (),
 ) -> Robot:
@@ -541,7 +683,7 @@ def robot_from_urdf_text(
     arg.string(text, "text")
     file = arg.path(path, "path", optional=True)
     name = arg.string(name, "name", optional=True)
-    locked = arg.strings(locked_joints, "locked_joints")
+    locked = _locked_argument(locked_joints)
     g = arg.vector(gravity, "gravity", 3) if gravity is not None else None
     dirs = arg.paths(package_dirs, "package_dirs")
     label = str(file) if file is not None else "<urdf text>"
@@ -558,11 +700,7 @@ def robot_from_urdf_text(
     if full.nv == 0:
         raise RobotLoadError(label, "the model has no movable joint")
 
-    movable = [str(n) for n in list(full.names)[1:]]
-    for joint in locked:
-        if joint not in movable:
-            raise JointNotFound(joint, movable)
-    q_ref = np.asarray(pin.neutral(full), dtype=float)
+    q_ref = locked_configuration(full, locked, label)
     if locked:
         ids = [int(full.getJointId(j)) for j in locked]
         model = pin.buildReducedModel(full, ids, q_ref)
@@ -581,11 +719,12 @@ def robot_from_urdf_text(
         name=robot_name,
         urdf_path=file,
         package_dirs=list(dirs),
-        locked_joints=locked,
+        locked_joints=tuple(locked),
         full_model=full,
         q_reference=q_ref,
         urdf_text=text,
         allowed_roots=roots,
+        locked_values=tuple(locked.values()),
     )
 
 
@@ -803,12 +942,13 @@ def _check_mass_matrix(label: str, model: pin.Model, massless: set[str]) -> None
 
 
 def robot_summary(robot: Robot) -> dict[str, Any]:
-    """A JSON-friendly description of the robot (name, nv, joints, locked joints)."""
+    """A JSON-friendly description of the robot (name, nv, joints, locked joints and values)."""
     return {
         "name": robot.name,
         "urdf": str(robot.urdf_path) if robot.urdf_path else None,
         "nv": robot.nv,
         "joints": robot.joint_names,
         "locked_joints": list(robot.locked_joints),
+        "locked_values": list(robot.locked.values()),
         "gravity": [float(x) for x in robot.model.gravity.linear],
     }

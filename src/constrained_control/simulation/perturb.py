@@ -28,7 +28,7 @@ from __future__ import annotations
 import copy
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import product
 from pathlib import Path
@@ -44,7 +44,7 @@ from ..errors import (
     JointNotFound,
     RobotLoadError,
 )
-from ..robot import check_inertial, check_urdf_text
+from ..robot import check_inertial, check_urdf_text, locked_configuration
 
 __all__ = [
     "InconsistentInertia",
@@ -513,7 +513,9 @@ def dynamic_parameters(model: pin.Model) -> np.ndarray:
     )
 
 
-def _model_from_text(text: str, locked_joints: Sequence[str], source: str) -> pin.Model:
+def _model_from_text(
+    text: str, locked_joints: Sequence[str] | Mapping[str, float], source: str
+) -> pin.Model:
     try:
         full = pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
@@ -524,8 +526,13 @@ def _model_from_text(text: str, locked_joints: Sequence[str], source: str) -> pi
     for joint in locked_joints:
         if joint not in movable:
             raise JointNotFound(joint, movable)
-    ids = [int(full.getJointId(j)) for j in locked_joints]
-    return pin.buildReducedModel(full, ids, pin.neutral(full))
+    locked = (
+        {str(k): float(v) for k, v in locked_joints.items()}
+        if isinstance(locked_joints, Mapping)
+        else dict.fromkeys(locked_joints, 0.0)
+    )
+    ids = [int(full.getJointId(j)) for j in locked]
+    return pin.buildReducedModel(full, ids, locked_configuration(full, locked, source))
 
 
 def _corner_draws(uncertainty: Uncertainty) -> list[_Draw]:
@@ -581,7 +588,7 @@ def parameter_bounds(
     overrides: Sequence[LinkOverride] = (),
     samples: int = 64,
     seed: int = 0,
-    locked_joints: Sequence[str] = (),
+    locked_joints: Sequence[str] | Mapping[str, float] = (),
 ) -> np.ndarray:
     """Elementwise bound on |θ_true − θ_nominal| over an uncertainty box.
 
@@ -606,7 +613,8 @@ def parameter_bounds(
         overrides: Explicit inertial parameters of the truth plant (applied after the draws).
         samples: Number of random draws per link (>= 0).
         seed: First seed of the random draws.
-        locked_joints: Joints locked at zero, as in the nominal robot (``load_robot``).
+        locked_joints: Joints locked (at zero, or name → value), as in the nominal robot
+            (``load_robot``).
 
     Returns:
         The bound (10 (njoints − 1),), ordered as :func:`dynamic_parameters`; exactly zero for
