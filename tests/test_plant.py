@@ -156,3 +156,123 @@ def test_closed_loop_plant_is_the_physics(kind):
         # measured: ~4e-14 rad and ~4e-11 rad/s (finite differences of Φ set the floor)
         assert np.max(np.abs(q1 - log["q"][k + 1])) <= 1e-12
         assert np.max(np.abs(v1 - log["v"][k + 1])) <= 1e-9 * (1 + np.abs(v1).max())
+
+
+# ----------------------------------------------------------------- drive saturation
+def test_saturated_torque_is_the_kkt_solve_with_the_clipped_torque(arm):
+    """A held torque above the effort limits: the plant's q̈ and λ are Pinocchio's KKT solve
+    with sat(τ) = clip(τ, −e, e) *plus* the disturbance (saturation before p(t)), not with τ,
+    nor with clip(τ + p); one RK4 period under τ lands where a plant without limits lands under
+    sat(τ), exactly."""
+    robot, frame, qa = arm
+    rng = np.random.default_rng(11)
+    model = robot.model
+    effort = np.asarray(model.effortLimit, dtype=float)
+    assert np.all(np.isfinite(effort)) and np.all(effort > 0)
+    surface = make_surface("sphere", _tool_point(robot, frame, qa), rng)
+    cons = [FrameConstraint(frame, surface, OFFSET)]
+    dist = Disturbance.build("sine", robot.nv, 0.4, 0.3, 0.7, 0.4)
+    plant = TruthPlant(robot, cons, dist, baumgarte=15.0)
+    free = TruthPlant(robot, cons, dist, baumgarte=15.0, limits=False)
+    np.testing.assert_array_equal(plant.effort_limit, effort)
+    assert np.all(np.isinf(free.effort_limit))
+    cs = ConstraintSet(robot, cons)
+    q = pin.integrate(model, qa, 0.05 * rng.normal(size=model.nv))
+    v = rng.normal(size=model.nv)
+    # every other joint beyond its limit (both signs), the others within
+    tau = np.where(np.arange(model.nv) % 2 == 0, 1.7, 0.4) * effort * rng.choice([-1, 1], model.nv)
+    t = 0.9
+    sat = np.clip(tau, -effort, effort)
+    assert np.any(sat != tau) and np.any(sat == tau)
+    ev = plant.evaluate(t, q, v, tau)
+    terms = cs.compute_all(q, v)
+    drift = terms.gamma + 30.0 * (terms.J @ v) + 225.0 * terms.phi
+
+    def kkt(total: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        data = model.createData()
+        qdd = pin.forwardDynamics(model, data, q, v, total, terms.J, drift)
+        return qdd.copy(), data.lambda_c.copy()
+
+    p = dist.torque(t)
+    qdd, lam = kkt(sat + p)
+    np.testing.assert_allclose(ev.qdd, qdd, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(ev.lam, lam, rtol=1e-10, atol=1e-10)
+    for wrong in (tau + p, np.clip(tau + p, -effort, effort)):  # no saturation; after p(t)
+        assert np.max(np.abs(kkt(wrong)[0] - ev.qdd)) > 1e-3
+    # without limits the plant applies τ itself
+    np.testing.assert_allclose(free.evaluate(t, q, v, tau).qdd, kkt(tau + p)[0], rtol=1e-10)
+    # one period held: the saturating plant under τ = the free plant under sat(τ)
+    q1, v1 = plant.advance(t, q, v, tau, 1e-3, 2)
+    q2, v2 = free.advance(t, q, v, sat, 1e-3, 2)
+    np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_array_equal(v1, v2)
+
+
+# ------------------------------------------------------------ one-sided contact rule
+def _hanging_arm(two_link, side: float):
+    """The paper's arm hanging on its circle (the cylinder about the shoulder axis), at rest:
+    with τ = 0 the circle holds it with λ = −4.435 N (inspect), i.e. it pulls inward."""
+    from constrained_control import Cylinder
+
+    cyl = Cylinder([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], math.sqrt(2.0))
+    plant = TruthPlant(two_link, [FrameConstraint("tip", cyl)], Disturbance(), 0.0, sides=[side])
+    q = np.array([-math.pi / 2, math.pi / 2])
+    return plant, q, np.zeros(2)
+
+
+def test_contact_pulling_is_recorded_with_its_time_row_and_force(two_link):
+    """Side +1 (the tool outside the circle: the surface pushes with λ ≥ 0): at rest with
+    τ = 0, λ = −4.435 N pulls, so the evaluation records row 0, its time and λ; on side −1 the
+    same λ pushes and nothing is recorded."""
+    plant, q, v = _hanging_arm(two_link, +1.0)
+    assert plant.contact_event is None
+    ev = plant.evaluate(0.25, q, v, np.zeros(2))
+    assert ev.lam[0] == pytest.approx(-4.435, abs=1e-3)
+    event = plant.contact_event
+    assert event is not None
+    assert (event.row, event.time, event.side) == (0, 0.25, 1.0)
+    assert event.lam == ev.lam[0]
+    plant.evaluate(0.5, q, v, np.zeros(2))  # the first event is kept
+    assert plant.contact_event.time == 0.25
+    plant.reset_contact()
+    assert plant.contact_event is None
+    inside, q, v = _hanging_arm(two_link, -1.0)
+    inside.evaluate(0.25, q, v, np.zeros(2))
+    assert inside.contact_event is None
+    both, q, v = _hanging_arm(two_link, 0.0)
+    both.evaluate(0.25, q, v, np.zeros(2))
+    assert both.contact_event is None
+
+
+def test_contact_tolerance_separates_round_off_from_a_pull(two_link):
+    """λ is affine in the elbow torque at a fixed state: choose τ for λ = −1e-8 N (round-off:
+    not a loss, tolerance 1e-6 N) and λ = −1e-4 N (a pull: recorded); λ = +1e-4 N pushes."""
+    plant, q, v = _hanging_arm(two_link, +1.0)
+    lam0 = plant.evaluate(0.0, q, v, np.zeros(2)).lam[0]
+    lam1 = plant.evaluate(0.0, q, v, np.array([0.0, 1.0])).lam[0]
+    slope = lam1 - lam0  # N per N m of elbow torque
+    assert abs(slope) > 0.1
+    for target, lost in ((-1e-8, False), (-1e-4, True), (1e-4, False)):
+        plant.reset_contact()
+        tau = np.array([0.0, (target - lam0) / slope])
+        lam = plant.evaluate(0.0, q, v, tau).lam[0]
+        assert lam == pytest.approx(target, abs=1e-10)
+        assert (plant.contact_event is not None) == lost, (target, lam)
+
+
+@pytest.mark.parametrize("reuse", [True, False], ids=["reused-terms", "new-state"])
+def test_contact_is_checked_at_the_start_of_a_period_under_its_command(two_link, reuse):
+    """``advance`` from rest under a pulling command: the loss is recorded at the period's
+    start (the RK4 step's first stage, an actual state) with the λ of an evaluation there,
+    whether the step reuses the last evaluation's terms (the loop's path: the same arrays) or
+    evaluates anew (other arrays)."""
+    plant, q, v = _hanging_arm(two_link, +1.0)
+    plant.evaluate(1.0, q, v, np.array([0.0, 5.0]))  # pushing: λ > 0, nothing recorded
+    assert plant.contact_event is None
+    tau = np.zeros(2)
+    want = TruthPlant(plant.robot, plant.constraints).evaluate(1.0, q, v, tau).lam[0]
+    assert want < -1.0
+    plant.advance(1.0, q if reuse else q.copy(), v if reuse else v.copy(), tau, 1e-3, 1)
+    event = plant.contact_event
+    assert event is not None and event.time == 1.0 and event.row == 0
+    assert event.lam == pytest.approx(want, rel=1e-12)

@@ -306,6 +306,24 @@ class InvalidConstraint(ConstrainedControlError):
     """A constraint's geometry is invalid (zero normal, negative radius, NaN ...)."""
 
 
+class PullingContact(InvalidConstraint):
+    """The desired force of a unilateral contact row pulls (the surface can only push).
+
+    Attributes:
+        row: The constraint row.
+        constraint: The index of its ``[[constraint]]`` (from 0).
+        side: The side the tool starts on (+1, −1).
+        lam_d: The desired force [N].
+    """
+
+    def __init__(self, row: int, constraint: int, side: float, lam_d: float, problem: str) -> None:
+        self.row = int(row)
+        self.constraint = int(constraint)
+        self.side = float(side)
+        self.lam_d = float(lam_d)
+        super().__init__(problem)
+
+
 class InfeasibleConstraint(ConstrainedControlError):
     """No configuration satisfying Φ(q) = 0 could be found from the given start.
 

@@ -62,6 +62,7 @@ from constrained_control.reduced import (
 )
 from constrained_control.simulation.plant import (
     baumgarte_drift,
+    check_contact,
     constrained_acceleration,
     plant_layout,
     rk4_stage,
@@ -337,8 +338,9 @@ def controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w):
 def plant_stage(mode, t, q, v, tau, h, oMi_p, oMi_R, v6, a6, Jw, M, nle, ci, cf, w):
     """One evaluation of the truth plant after ``pin.crba(q, WORLD)`` and
     ``pin.nonLinearEffects(q, v)``: Φ, J, γ from the joint kinematics, the Baumgarte drift,
-    τ + p(t), q̈ and λ (KKT); then ``mode`` 1–4 takes RK4 stage ``mode`` of step h (mode 1
-    first makes (q, v) the step's start) and 0 evaluates only."""
+    sat(τ) + p(t), q̈ and λ (KKT); at an actual state (``mode`` 0 or 1) a pulling unilateral
+    row is recorded (``check_contact``); then ``mode`` 1–4 takes RK4 stage ``mode`` of step h
+    (mode 1 first makes (q, v) the step's start) and 0 evaluates only."""
     a, _, _, _ = plant_layout(ci, cf, w)
     pw = a.pw
     if mode == 1:
@@ -349,6 +351,8 @@ def plant_stage(mode, t, q, v, tau, h, oMi_p, oMi_R, v6, a6, Jw, M, nle, ci, cf,
     total_torque(t, tau, a.pc, pw)
     if not constrained_acceleration(M, nle, pw.total, a.cw.J, pw.drift, pw):
         return NON_FINITE
+    if mode <= 1:
+        check_contact(t, a.pc, pw)
     if mode >= 1:
         rk4_stage(mode, h, pw)
     return OK
@@ -357,12 +361,13 @@ def plant_stage(mode, t, q, v, tau, h, oMi_p, oMi_R, v6, a6, Jw, M, nle, ci, cf,
 @njit(**KERNEL)
 def plant_reuse(t, q, v, tau, h, M, nle, ci, cf, w):
     """RK4 stage 1 at the state of the last evaluation, (q, v): its M, C q̇ + G, J and γ_B with
-    the new τ + p(t)."""
+    the new sat(τ) + p(t); a pulling unilateral row is recorded."""
     a, _, _, _ = plant_layout(ci, cf, w)
     pw = a.pw
     start_step(q, v, pw)
     total_torque(t, tau, a.pc, pw)
     if not constrained_acceleration(M, nle, pw.total, a.cw.J, pw.drift, pw):
         return NON_FINITE
+    check_contact(t, a.pc, pw)
     rk4_stage(1, h, pw)
     return OK

@@ -13,7 +13,9 @@ Mutants:
   identically zero and the second mutant is *equivalent* (no program can tell them apart);
   the check confirms H = 0 on random samples and lists it as such;
 - in a copy of the sources: a 0.1 % perturbation of each of T2, Ṫ2, C2*, τ22 (the paper's
-  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, Baumgarte's sign).
+  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, Baumgarte's sign, the
+  drives' saturation and its order with the disturbance, the one-sided contact's sign rule, its
+  tolerance and where it is checked).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (the compiled functions run as Python: the same
 source, no compilation per mutant), first unmutated (they must pass), then once per mutant
@@ -126,6 +128,41 @@ SOURCE_MUTANTS = [
         path="constrained_control/control/force.py",
         old="integral[i] + (lam_d[i] - lam[i]) * dt",
         new="integral[i] + (lam[i] - lam_d[i]) * dt",
+    ),
+    Mutant(
+        "saturation",
+        "the drives apply the commanded τ past the URDF's effort limits (no saturation)",
+        path="constrained_control/simulation/plant.py",
+        old="pw.total[i] += min(max(tau[i], -lim), lim)",
+        new="pw.total[i] += tau[i]",
+    ),
+    Mutant(
+        "saturation-order",
+        "saturation applied after the disturbance: sat(τ + p) instead of sat(τ) + p",
+        path="constrained_control/simulation/plant.py",
+        old="pw.total[i] += min(max(tau[i], -lim), lim)",
+        new="pw.total[i] = min(max(pw.total[i] + tau[i], -lim), lim)",
+    ),
+    Mutant(
+        "contact-sign",
+        "the one-sided contact's sign rule flipped (a push counts as lost, a pull does not)",
+        path="constrained_control/simulation/plant.py",
+        old="if s != 0.0 and s * pw.lam[i] < -tol:",
+        new="if s != 0.0 and s * pw.lam[i] > tol:",
+    ),
+    Mutant(
+        "contact-tolerance",
+        "no tolerance: round-off at λ ≈ 0 counts as a lost contact",
+        path="constrained_control/simulation/plant.py",
+        old="if s != 0.0 and s * pw.lam[i] < -tol:",
+        new="if s != 0.0 and s * pw.lam[i] < 0.0:",
+    ),
+    Mutant(
+        "contact-stage",
+        "the contact not checked at the start of an RK4 step (under the new command)",
+        path="constrained_control/fused.py",
+        old="    if mode <= 1:\n        check_contact(t, a.pc, pw)",
+        new="    if mode == 0:\n        check_contact(t, a.pc, pw)",
     ),
     Mutant(
         "baumgarte",

@@ -19,8 +19,23 @@ URDF (:mod:`~constrained_control.simulation.perturb`), its constraint the same s
 same frames.
 
 One control period is a classical Runge–Kutta step (or ``substeps`` of them) of
-(q̇, v̇) = (v, q̈(q, v, τ + p(t))) under the held torque: four evaluations, the first reusing
-the terms of the last one (:meth:`TruthPlant.advance`).
+(q̇, v̇) = (v, q̈(q, v, sat(τ) + p(t))) under the held torque: four evaluations, the first
+reusing the terms of the last one (:meth:`TruthPlant.advance`).
+
+**Drive saturation.** The drives apply the commanded τ clipped to the URDF's effort limits,
+sat(τ)_j = min(max(τ_j, −e_j), e_j), *before* the external disturbance p(t) is added (p is
+not the drives' output): the plant's input is sat(τ) + p(t) (:func:`total_torque`). A zero,
+absent or non-finite effort limit means no saturation (e_j = ∞,
+:func:`constrained_control.robot.joint_limits`); ``limits=False`` turns saturation off.
+
+**One-sided contact.** Each row has a side s (+1, −1, or 0 for a bilateral row,
+:func:`~constrained_control.simulation.outcome.contact_sides`). At every evaluation of an
+actual state — the start of each RK4 step under its command (stage 1), the end of each step,
+and :meth:`TruthPlant.evaluate` — the plant records the first row whose multiplier would pull,
+s λ < −``contact_tolerance`` (:func:`check_contact`), in :attr:`TruthPlant.contact_event`; the
+closed loop then ends the run (status ``contact_lost``). The intermediate RK4 stages are trial
+states and are not checked. The dynamics themselves stay those of the bilateral constraint up
+to that moment.
 """
 
 from __future__ import annotations
@@ -48,6 +63,7 @@ from ..layout import allocate, take, take2
 from ..reduced import ReducedDynamics
 from ..robot import Robot
 from ..surfaces import singular_point_error
+from .outcome import CONTACT_TOLERANCE, ContactEvent
 
 DisturbanceKind = Literal["none", "constant", "sine", "step"]
 _DISTURBANCE_CODES = {"none": 0, "constant": 1, "sine": 2, "step": 3}
@@ -220,14 +236,18 @@ class PlantEvaluation(NamedTuple):
 # ------------------------------------------------------------------------------ layouts
 class PlantConstants(NamedTuple):
     """The plant's constants: ``flags`` (2,) disturbance code, baumgarte on;
-    ``scalars`` (5,) 2ω_B, ω_B², frequency, phase, step time; ``value``, ``amplitude`` (n,);
-    ``gravity`` (3,) [m/s²]."""
+    ``scalars`` (6,) 2ω_B, ω_B², frequency, phase, step time, contact tolerance [N];
+    ``value``, ``amplitude`` (n,); ``gravity`` (3,) [m/s²]; ``effort`` (n,) the drives'
+    effort limits [N m or N] (inf: none); ``side`` (m,) each row's side s (+1, −1; 0:
+    bilateral)."""
 
     flags: np.ndarray
     scalars: np.ndarray
     value: np.ndarray
     amplitude: np.ndarray
     gravity: np.ndarray
+    effort: np.ndarray
+    side: np.ndarray
 
 
 class PlantWork(NamedTuple):
@@ -241,6 +261,8 @@ class PlantWork(NamedTuple):
         q0, v0: (n,) the state at the start of an RK4 step; qs, vs: (n,) the state of the next
             stage (what Pinocchio is evaluated at); sq, sv: (n,) the running RK4 sums.
         tangency: (1,) |J v|∞ [m/s]; phi_max: (1,) |Φ|∞ [m].
+        contact: (3,) the first pulling evaluation since the last reset: row (−1: none), time
+            [s], λ [N].
     """
 
     qdd: np.ndarray
@@ -262,6 +284,7 @@ class PlantWork(NamedTuple):
     sv: np.ndarray
     tangency: np.ndarray
     phi_max: np.ndarray
+    contact: np.ndarray
 
 
 class PlantArrays(NamedTuple):
@@ -279,10 +302,12 @@ def plant_layout(ci, cf, w):
     k, m, n = ci[0], ci[1], ci[2]
     cm, oi, of = constraint_model(ci, cf, 3, 0, k, m, n)
     flags, oi = take(ci, oi, 2)
-    scalars, of = take(cf, of, 5)
+    scalars, of = take(cf, of, 6)
     value, of = take(cf, of, n)
     amplitude, of = take(cf, of, n)
     gravity, of = take(cf, of, 3)
+    effort, of = take(cf, of, n)
+    side, of = take(cf, of, m)
     cw, ow = constraint_work(w, 0, k, m, n)
     qdd, ow = take(w, ow, n)
     lam, ow = take(w, ow, m)
@@ -303,6 +328,7 @@ def plant_layout(ci, cf, w):
     sv, ow = take(w, ow, n)
     tangency, ow = take(w, ow, 1)
     phi_max, ow = take(w, ow, 1)
+    contact, ow = take(w, ow, 3)
     pw = PlantWork(
         qdd,
         lam,
@@ -323,8 +349,9 @@ def plant_layout(ci, cf, w):
         sv,
         tangency,
         phi_max,
+        contact,
     )
-    pc = PlantConstants(flags, scalars, value, amplitude, gravity)
+    pc = PlantConstants(flags, scalars, value, amplitude, gravity, effort, side)
     return PlantArrays(cm, pc, cw, pw), oi, of, ow
 
 
@@ -437,7 +464,8 @@ def baumgarte_drift(v, pc, cw, pw):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def total_torque(t, tau, pc, pw):
-    """τ + p(t) into ``pw.total``."""
+    """sat(τ) + p(t) into ``pw.total``: the commanded τ clipped to the drives' effort limits
+    ``pc.effort`` (inf: none), then the external disturbance added (it is not the drives')."""
     disturbance_torque(
         pc.flags[0],
         pc.value,
@@ -449,7 +477,24 @@ def total_torque(t, tau, pc, pw):
         pw.total,
     )
     for i in range(tau.shape[0]):
-        pw.total[i] += tau[i]
+        lim = pc.effort[i]
+        pw.total[i] += min(max(tau[i], -lim), lim)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def check_contact(t, pc, pw):
+    """Record in ``pw.contact`` the first row whose multiplier pulls, s λ < −tolerance (s the
+    row's side, 0 for a bilateral row), unless one is recorded already."""
+    if pw.contact[0] >= 0.0:
+        return
+    tol = pc.scalars[5]
+    for i in range(pw.lam.shape[0]):
+        s = pc.side[i]
+        if s != 0.0 and s * pw.lam[i] < -tol:
+            pw.contact[0] = i
+            pw.contact[1] = t
+            pw.contact[2] = pw.lam[i]
+            return
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -502,18 +547,33 @@ class TruthPlant:
         constraints: The same frame constraints as the controller's (rebuilt on ``robot``).
         disturbance: p(t).
         baumgarte: ω_B [rad/s] of the drift stabilisation (0: none).
+        limits: Apply the URDF's effort limits as drive saturation (and report the URDF's
+            joint limits in :attr:`joint_limits`); False: no limits at all.
+        sides: Each row's side s (m,): +1 or −1 for a unilateral row, 0 for a bilateral one
+            (:func:`~constrained_control.simulation.outcome.contact_sides`); None: every row
+            bilateral.
+        contact_tolerance: |λ| [N] a unilateral row may pull by (round-off) before the
+            contact counts as lost.
     """
 
     robot: Robot
     constraints: Sequence[FrameConstraint]
     disturbance: Disturbance = field(default_factory=Disturbance)
     baumgarte: float = 0.0
+    limits: bool = True
+    sides: Sequence[float] | np.ndarray | None = None
+    contact_tolerance: float = CONTACT_TOLERANCE
 
     def __post_init__(self) -> None:
         from .. import compiled
+        from ..robot import JointLimits, joint_limits
 
         if not (math.isfinite(self.baumgarte) and self.baumgarte >= 0):
             raise InvalidDisturbance(f"baumgarte must be >= 0 rad/s, got {self.baumgarte}")
+        if not (math.isfinite(self.contact_tolerance) and self.contact_tolerance >= 0):
+            raise InvalidDisturbance(
+                f"contact_tolerance must be >= 0 N, got {self.contact_tolerance}"
+            )
         self.constraint = ConstraintSet(self.robot, list(self.constraints))
         self.projector = ReducedDynamics(self.robot, self.constraint)
         model = self.robot.model
@@ -535,10 +595,27 @@ class TruthPlant:
         value, amp = d._arrays(n)
         a.pc.flags[0] = _DISTURBANCE_CODES[d.kind]
         a.pc.flags[1] = 1 if self.baumgarte > 0 else 0
-        a.pc.scalars[:] = [2.0 * self.baumgarte, self.baumgarte**2, d.frequency, d.phase, d.time]
+        a.pc.scalars[:] = [
+            2.0 * self.baumgarte,
+            self.baumgarte**2,
+            d.frequency,
+            d.phase,
+            d.time,
+            self.contact_tolerance,
+        ]
         a.pc.value[:] = value
         a.pc.amplitude[:] = amp
         a.pc.gravity[:] = model.gravity.linear
+        self.joint_limits: JointLimits = joint_limits(model) if self.limits else JointLimits.none(n)
+        a.pc.effort[:] = self.joint_limits.effort
+        sides = np.zeros(m) if self.sides is None else np.asarray(self.sides, dtype=float)
+        if sides.shape != (m,) or not np.all(np.isin(sides, (-1.0, 0.0, 1.0))):
+            raise InvalidDisturbance(
+                f"sides must be {m} values of +1, -1 or 0 (one per constraint row), got "
+                f"{echo(np.asarray(self.sides).tolist())}"
+            )
+        a.pc.side[:] = sides
+        self.reset_contact()
         data = self.data
         joints = [int(model.frames[f].parentJoint) for f in self.constraint.frame_ids]
         self._joints = joints
@@ -576,6 +653,26 @@ class TruthPlant:
         """The packed arrays (views; valid until the next evaluation)."""
         return self._a
 
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """The drives' effort limits (nv,) [N m or N] (inf: no saturation)."""
+        return self._a.pc.effort.copy()
+
+    @property
+    def contact_event(self) -> ContactEvent | None:
+        """The first evaluation of an actual state, since :meth:`reset_contact`, at which a
+        unilateral row would pull (None when there was none)."""
+        c = self._a.pw.contact
+        if c[0] < 0.0:
+            return None
+        row = int(c[0])
+        return ContactEvent(float(c[1]), row, float(c[2]), float(self._a.pc.side[row]))
+
+    def reset_contact(self) -> None:
+        """Forget any recorded contact loss (the closed loop calls it before its first tick:
+        the reading at rest with τ = 0, before any command, does not count)."""
+        self._a.pw.contact[:] = [-1.0, math.nan, math.nan]
+
     def _joint_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if len(self._joints) == 1:
             return self._views
@@ -598,13 +695,14 @@ class TruthPlant:
         )
 
     def evaluate(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> PlantEvaluation:
-        """Full-space constrained dynamics at (q, v) under τ + p(t) (copies).
+        """Full-space constrained dynamics at (q, v) under sat(τ) + p(t) (copies); a pulling
+        unilateral row is recorded (:attr:`contact_event`).
 
         Args:
             t: Time [s] (for p(t)).
             q: Configuration (nq,).
             v: Velocity (nv,).
-            tau: Joint torques (nv,) [N m].
+            tau: Commanded joint torques (nv,) [N m] (saturated at the effort limits).
         """
         q, v = check_state(self.robot, q, v)
         tau = np.ascontiguousarray(tau, dtype=float).reshape(-1)
@@ -696,4 +794,10 @@ class TruthPlant:
 
     def describe(self) -> dict[str, Any]:
         """A JSON-friendly summary."""
-        return {"robot": self.robot.name, "m": self.m, "baumgarte": self.baumgarte}
+        return {
+            "robot": self.robot.name,
+            "m": self.m,
+            "baumgarte": self.baumgarte,
+            "limits": self.limits,
+            "sides": [float(x) for x in self._a.pc.side],
+        }

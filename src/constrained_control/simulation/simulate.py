@@ -6,8 +6,14 @@ with ``substeps`` steps, or scipy's adaptive RK45). λ is the plant's contact fo
 under the previous command (what a force sensor reads). Drift from Φ = 0 is held by the
 plant's Baumgarte term and/or a projection after each tick, and reported.
 
-A run that diverges, leaves the manifold's regular region (projection fails) or meets a
-singular partition stops with a status and a reason; the log up to that tick is kept.
+A run that diverges, leaves the manifold's regular region (projection fails), meets a
+singular partition or loses a one-sided contact (the plant's multiplier on a unilateral row
+would pull) stops with a status and a reason; the log up to that tick is kept. A run that
+reaches its duration is then judged (:func:`~constrained_control.simulation.outcome.assess`):
+``joint_limit`` when q left the URDF's position limits, ``poor_tracking`` when its errors over
+the last 20 % exceed the tolerance, else ``ok``; drive saturation and joint velocities above
+their limits are warnings (``extra["warnings"]``). The table of statuses and their precedence
+is in :mod:`~constrained_control.simulation.outcome`.
 """
 
 from __future__ import annotations
@@ -30,6 +36,15 @@ from ..errors import (
     StateError,
 )
 from ..layout import KERNEL
+from .outcome import (
+    COMPLETED,
+    CONTACT_KEY,
+    DEFAULT_FORCE_TOLERANCE,
+    DEFAULT_POSITION_TOLERANCE,
+    assess,
+    contact_reason,
+    limit_log,
+)
 from .plant import MeasurementNoise, TruthPlant
 
 DriftHandling = Literal["projection", "baumgarte", "both", "none"]
@@ -50,6 +65,9 @@ class SimulationSettings:
         max_torque: |τ|∞ beyond which the run is declared diverged [N m].
         projection_tolerance: Drift |Φ|∞ [m] above which (q, v) are projected back (with
             "projection" or "both"); also when |J v|∞ exceeds 1e-9.
+        position_tolerance: Largest ‖x2 − x2d‖ over the last 20 % of an ``ok`` run [rad or m]
+            (beyond it: ``poor_tracking``).
+        force_tolerance: Largest ‖λ − λd‖ over the last 20 % of an ``ok`` run [N].
     """
 
     duration: float = 10.0
@@ -60,6 +78,8 @@ class SimulationSettings:
     max_position_error: float = 3.0
     max_torque: float = 1e4
     projection_tolerance: float = 1e-10
+    position_tolerance: float = DEFAULT_POSITION_TOLERANCE
+    force_tolerance: float = DEFAULT_FORCE_TOLERANCE
 
     def __post_init__(self) -> None:
         checks = [
@@ -73,6 +93,10 @@ class SimulationSettings:
             ),
             (self.max_position_error > 0, "max_position_error must be > 0"),
             (self.max_torque > 0, "max_torque must be > 0"),
+            (
+                self.position_tolerance > 0 and self.force_tolerance > 0,
+                "tolerance position and force must be > 0",
+            ),
         ]
         for ok, problem in checks:
             if not ok:
@@ -89,15 +113,21 @@ class SimulationResult:
     """What a run produced (possibly cut short).
 
     Attributes:
-        status: "ok", "diverged", "left_manifold", "singular_partition" or "interrupted".
-        reason: One line saying why the run stopped early (empty when ok).
+        status: "ok", "poor_tracking", "joint_limit", "contact_lost", "diverged",
+            "left_manifold", "singular_partition" or "interrupted"
+            (:mod:`~constrained_control.simulation.outcome`: meanings and precedence).
+        reason: One line saying why the status is not ok (empty when ok).
         log: Arrays by name, one row per control tick: ``t`` (k,), ``q``, ``v``, ``tau``
-            (k, nv), ``x2``, ``x2d`` (k, p), ``lam``, ``lam_d``, ``phi`` (k, m), ``V``,
-            ``rho``, ``width``, ``drift`` (k,).
+            (the commanded torque) (k, nv), ``x2``, ``x2d`` (k, p), ``lam``, ``lam_d``,
+            ``phi`` (k, m), ``V``, ``rho``, ``width``, ``drift`` (k,); and constants of the
+            run: ``limit_lower``, ``limit_upper``, ``limit_velocity``, ``limit_effort`` (nv,)
+            (the plant's joint limits, inf where there is none; with limits on), and
+            ``contact_lost`` (3,) [t s, row, λ N] (a contact_lost run).
         chattering_time: When the controller predicted chattering [s], or None.
         wall_time: Seconds of wall-clock time the run took.
-        extra: ``projections`` (how many ticks needed a projection) and ``repartitions``
-            (automatic re-partitions of the plant's projector).
+        extra: ``projections`` (how many ticks needed a projection), ``repartitions``
+            (automatic re-partitions of the plant's projector) and ``warnings`` (drive
+            saturation, joint velocities above their limits: one line each).
     """
 
     status: str
@@ -109,8 +139,19 @@ class SimulationResult:
 
     @property
     def ok(self) -> bool:
-        """True when the run reached its duration."""
+        """True when the status is ``ok`` (reached its duration, within the joint limits and
+        the tolerance)."""
         return self.status == "ok"
+
+    @property
+    def completed(self) -> bool:
+        """True when the run reached its duration (``ok``, ``joint_limit``, ``poor_tracking``)."""
+        return self.status in COMPLETED
+
+    @property
+    def warnings(self) -> list[str]:
+        """The run's warnings (drive saturation, joint velocities above their limits)."""
+        return list(self.extra.get("warnings", []))
 
     @property
     def sim_time(self) -> float:
@@ -251,7 +292,8 @@ def simulate(
         on_tick: Called as ``on_tick(t, q, lam, lam_d)`` at every tick (the live viewer).
 
     Returns:
-        The :class:`SimulationResult` (never raises for a failing run: it reports it).
+        The :class:`SimulationResult` (never raises for a failing run: it reports it), its
+        status judged by :func:`~constrained_control.simulation.outcome.assess`.
     """
     settings = settings or SimulationSettings()
     nv = plant.robot.nv
@@ -275,6 +317,9 @@ def simulate(
     warm_up = getattr(controller, "warm_up", None)
     if warm_up is not None:
         warm_up(q, v, lam)
+    plant.reset_contact()  # the reading at rest with τ = 0 is before any command
+    contact = plant.arrays.pw.contact
+    row_labels = plant.constraint.row_labels
     record_tick(table, 0, 0.0, q, v, tau, np.zeros(p_idx.size), lam, lam, 0.0, 0.0, 0.0,
                 p_idx, checks)  # fmt: skip
     wall0 = time.perf_counter()
@@ -331,6 +376,11 @@ def simulate(
                 plant.evaluate(t + dt, q, v, tau)
                 projections += 1
             lam = pw.lam.copy()
+            if contact[0] >= 0.0:
+                event = plant.contact_event
+                assert event is not None
+                status, reason = "contact_lost", contact_reason(event, row_labels[event.row])
+                break
             if progress is not None and k % 100 == 0:
                 progress(k, steps)
     except InfeasibleConstraint as exc:
@@ -343,17 +393,33 @@ def simulate(
         status, reason = "interrupted", f"interrupted at t = {t:.3f} s"
     except ConstrainedControlError as exc:
         status, reason = "diverged", f"t = {t:.3f} s: {exc}"
+    wall = time.perf_counter() - wall0
     if progress is not None:
         progress(log.k, steps)
+    out = log.trimmed()
+    if plant.limits:
+        out.update(limit_log(plant.joint_limits))
+    event = plant.contact_event
+    if status == "contact_lost" and event is not None:
+        out[CONTACT_KEY] = np.array([event.time, float(event.row), event.lam])
+    outcome = assess(
+        out,
+        status,
+        reason,
+        position_tolerance=settings.position_tolerance,
+        force_tolerance=settings.force_tolerance,
+        joint_names=plant.robot.joint_names_v,
+    )
     return SimulationResult(
-        status=status,
-        reason=reason,
-        log=log.trimmed(),
+        status=outcome.status,
+        reason=outcome.reason,
+        log=out,
         chattering_time=getattr(controller, "chattering_time", None),
-        wall_time=time.perf_counter() - wall0,
+        wall_time=wall,
         extra={
             "repartitions": len(plant.projector.repartitions),
             "projections": projections,
+            "warnings": outcome.warnings,
         },
     )
 
