@@ -26,7 +26,12 @@ from constrained_control.experiment import build_experiment
 from constrained_control.outputs import compute_metrics
 from constrained_control.scenario import Scenario
 from constrained_control.simulation.plant import Disturbance, TruthPlant
-from constrained_control.simulation.simulate import SimulationResult, SimulationSettings, simulate
+from constrained_control.simulation.simulate import (
+    LogRow,
+    SimulationResult,
+    SimulationSettings,
+    simulate,
+)
 from constrained_control.spec import validate_spec
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
@@ -127,7 +132,8 @@ def test_nominal_plant_open_loop_follows_reduced_model() -> None:
     ctrl = OpenLoopController(scenario.dynamics, torque)
     settings = SimulationSettings(duration=1.0, rate=1000.0, integrator="rk4", drift="none")
     result = simulate(plant, ctrl, q0, None, settings)
-    assert result.ok, result.reason
+    # open loop: the run completes; its "tracking" of the rest reference is not the subject
+    assert result.completed, result.reason
     assert result.extra["projections"] == 0
     x2_plant = result.log["x2"]
     assert x2_plant.shape == (1000, 5)
@@ -280,7 +286,9 @@ def test_arm_scenarios_converge(rel: str, pos_bound: float, force_bound: float) 
     assert m["constraint_violation_max"] <= 1e-9
     assert result.chattering_time is None and ChatteringWarning not in caught
     base, m_opt, _ = run(spec_dict(rel), rel, controller="optimal")
-    assert base.ok, base.reason
+    # the baseline completes, but off by more than the default tolerance of 0.05 rad
+    assert base.status == "poor_tracking", base.reason
+    assert "position error" in base.reason and m_opt["position_error_final"] > 0.05
     assert m_opt["position_error_final"] >= 3.0 * m["position_error_final"]
 
 
@@ -288,16 +296,19 @@ def test_arm_scenarios_converge(rel: str, pos_bound: float, force_bound: float) 
 @pytest.mark.parametrize(
     "max_torque",
     [
-        None,  # stops on |τ| > 1e4 N m at t = 0.002 s (measured)
+        None,  # stops on |τ| > 1e4 N m (commanded) at t = 0.002 s (measured)
         1e300,  # stops on |x̃2| > 3 rad at t = 0.004 s (measured |x̃2| = 70 rad)
     ],
 )
 def test_diverging_run_stops_with_readable_log(max_torque: float | None) -> None:
-    """R⁻¹ = 1e6 at 1 kHz: Δt R⁻¹ / M2* = 1000 ≫ 2, the sampled loop explodes."""
+    """R⁻¹ = 1e6 at 1 kHz: Δt R⁻¹ / M2* = 1000 ≫ 2, the sampled loop explodes. (With the
+    URDF's 200 N m drives it cannot explode in x̃2: the drives saturate and the run ends
+    poor_tracking; the second case has [robot] limits = false.)"""
     d = spec_dict(PAPER)
     d["controller"]["Rinv"] = 1e6
     if max_torque is not None:
         d["simulation"]["max_torque"] = max_torque
+        d["robot"]["limits"] = False
     result, m, _ = run(d, PAPER)
     assert result.status == "diverged"
     assert not result.ok
@@ -308,9 +319,11 @@ def test_diverging_run_stops_with_readable_log(max_torque: float | None) -> None
     assert k >= 1
     assert float(match.group(1)) == pytest.approx(log["t"][-1], abs=1e-9)
     assert result.sim_time == pytest.approx(log["t"][-1])
-    for name, arr in log.items():
+    for name in LogRow._fields:  # the per-tick columns (the limit_* constants are per joint)
+        arr = log[name]
         assert arr.shape[0] == k, name
         assert np.all(np.isfinite(arr)), name
+    assert ("limit_effort" in log) == (max_torque is None)
     assert m["status"] == "diverged"
     assert m["reason"] == result.reason
     assert m["steps"] == k
@@ -380,3 +393,84 @@ def test_plant_urdf_replays_the_truth_plant(rel: str, tmp_path: Path) -> None:
     assert np.max(np.abs(M["replay"] - M["plant"])) <= 1e-12
     assert np.max(np.abs(G["replay"] - G["plant"])) <= 1e-12
     assert np.max(np.abs(M["plant"] - M["nominal"])) > 1e-3
+
+
+# ------------------------------------------------------------------ 9. one-sided contact
+def stepped(delta: float, step_time: float = 1.0005, bilateral: bool | None = None) -> dict:
+    """The constant-layer paper run (λd = 10 N, the tip on the circle: side +1, the surface
+    pushes outward with λ ≥ 0) with an elbow torque step δ [N m] at ``step_time`` (between
+    ticks). On this circle T2 = [1; 0], so the step enters only the force equation and, at
+    the state it hits, changes λ by −J1⁻ᵀ δ = √2 δ (J1 = ∂Φ/∂qe = −1/√2 at qe = π/2)."""
+    d = spec_dict(CONSTANT)
+    d["constraint"][0].pop("bilateral")
+    if bilateral is not None:
+        d["constraint"][0]["bilateral"] = bilateral
+    d["disturbance"] = {"kind": "step", "value": [0.0, delta], "time": step_time}
+    return d
+
+
+def test_a_pulling_contact_ends_the_run_at_the_right_time_and_row(tmp_path: Path) -> None:
+    """δ = −10 N m: λ jumps from ≈ 10 N by √2 δ = −14.1 N to ≈ −4.1 N, a pull. The first
+    actual state with the step is the end of the period [1.000, 1.001] s: the run ends there,
+    contact_lost, row 0; its log ends at the tick before (t = 1.000 s) and holds the event; the
+    folder written from it loads and its figures mark the moment.
+    Measured: λ = −4.09 N at t = 1.001 s (the log's last λ 10.05 N)."""
+    from constrained_control.outputs import load_run, write_run
+    from constrained_control.outputs.plots import build_figures
+
+    result, m, _ = run(stepped(-10.0), CONSTANT, duration=1.5)
+    assert result.status == "contact_lost", result.reason
+    assert re.match(r"t = 1\.001 s: contact lost on row 0 \(tip: cylinder\): lambda = -4\.\d+ N",
+                    result.reason), result.reason  # fmt: skip
+    t_lost, row, lam = result.log["contact_lost"]
+    assert t_lost == pytest.approx(1.001, abs=1e-12) and row == 0
+    last = float(result.log["lam"][-1, 0])
+    assert last == pytest.approx(10.0, abs=0.05)
+    assert lam == pytest.approx(last + math.sqrt(2.0) * -10.0, abs=0.05)
+    assert result.log["t"][-1] == pytest.approx(1.0)
+    assert m["status"] == "contact_lost" and m["steps"] == 1001
+    out = tmp_path / "run"
+    write_run(out, result, joint_names=["shoulder", "elbow"], position_names=["shoulder"],
+              row_labels=["tip: cylinder"])  # fmt: skip
+    loaded = load_run(out)
+    assert loaded.status == "contact_lost" and loaded.metrics["reason"] == result.reason
+    np.testing.assert_array_equal(loaded.log["contact_lost"], result.log["contact_lost"])
+    figures = build_figures(loaded.log, ["shoulder", "elbow"], ["shoulder"], "", ["tip: cylinder"])
+    for name, fig in figures.items():
+        marks = [ln for ax in fig.axes for ln in ax.get_lines()
+                 if ln.get_color() == "red" and np.allclose(ln.get_xdata(), t_lost)]  # fmt: skip
+        assert marks, name
+        labels = [txt.get_text() for ax in fig.axes if ax.get_legend() for txt in ax.get_legend().get_texts()]  # fmt: skip  # noqa: E501
+        assert any("contact lost (tip: cylinder" in x for x in labels), (name, labels)
+
+
+def test_a_pushing_step_keeps_the_contact() -> None:
+    """δ = +10 N m pushes harder (λ ≈ 24 N at the step); the force loop brings it back.
+    Measured: λ between 8.67 and 24.2 N after t = 0, force error 0.094 N (last 20 %)."""
+    result, m, _ = run(stepped(+10.0), CONSTANT, duration=2.0)
+    assert result.status == "ok", result.reason
+    assert np.min(result.log["lam"][1:, 0]) > 5.0
+    assert m["force_error_final"] <= 0.2
+
+
+def test_a_bilateral_constraint_keeps_running_through_the_pull() -> None:
+    """The pulling step with bilateral = true: the surface holds the tip both ways (λ < 0 for a
+    while), the run reaches its duration and tracks. Measured: min λ = −5.26 N, 0.094 N."""
+    result, m, _ = run(stepped(-10.0, bilateral=True), CONSTANT, duration=2.0)
+    assert result.status == "ok", result.reason
+    assert "contact_lost" not in result.log
+    assert np.min(result.log["lam"][:, 0]) < -3.0
+    assert m["force_error_final"] <= 0.2
+
+
+def test_shipped_scenarios_declare_their_contacts() -> None:
+    """Every shipped spec with a one-row surface either keeps it unilateral or says
+    bilateral = true with a justification on the same line."""
+    for path in sorted(ROBOTS.rglob("*.toml")):
+        spec = tomllib.loads(path.read_text(encoding="utf-8"))
+        for c in spec["constraint"]:
+            if c["surface"] in ("plane", "sphere", "cylinder") and c.get("bilateral"):
+                line = next(
+                    ln for ln in path.read_text().splitlines() if ln.startswith("bilateral")
+                )
+                assert "#" in line and len(line.split("#", 1)[1].strip()) > 20, (path, line)

@@ -21,6 +21,7 @@ from .errors import ConstrainedControlError, SpecError
 from .outputs.budget import check_run_budget
 from .robot import robot_from_urdf_text
 from .scenario import Scenario, load_scenario
+from .simulation.outcome import contact_sides, unilateral_rows
 from .simulation.perturb import (
     LinkOverride,
     Payload,
@@ -200,27 +201,44 @@ def build_gains(
 
 
 def check_reference(
-    scenario: Scenario, reference: TaskReference, duration: float, samples: int = 200
+    scenario: Scenario,
+    reference: TaskReference,
+    duration: float,
+    samples: int = 200,
+    limits: bool | None = None,
 ) -> float:
     """Walk Ω(x2d(t)) over the run and return the worst partition conditioning met.
 
     The controller's partition is fixed for the run (x2 must keep its meaning), so a desired
     motion that leaves the reachable manifold, or drives J1 singular, is refused before the
-    run rather than found as a divergence.
+    run rather than found as a divergence. With ``limits`` (None: the spec's ``[robot]
+    limits``, true by default) the full desired configuration q = (Ω(x2d(t)), x2d(t)) and its
+    velocity q̇ = T2 ẋ2d(t) are held to the URDF's joint position and velocity limits of the
+    model after locking (:func:`constrained_control.task.check_joint_limits`) at the same
+    ``samples`` times, and x2d(t), ẋ2d(t) alone at 10 × as many.
 
     Raises:
         InfeasibleConstraint: x2d(t) has no Ω(x2d(t)) at some t (says when).
         SingularPartition: cond(J1) along x2d(t) exceeds 100 (says when and how much).
+        JointLimitOnPath: A joint past its position or velocity limit (the time, the joint, the
+            value and the limit).
     """
     from .errors import InfeasibleConstraint, SingularPartition
     from .reduced import partition_condition
+    from .task import check_joint_limits
 
+    if limits is None:
+        limits = scenario.spec.robot.limits if scenario.spec is not None else True
     dyn = scenario.dynamics
     part = dyn.ensure_partition(scenario.q0)
     q = scenario.q0.copy()
     worst = 0.0
-    for t in np.linspace(0.0, duration, samples):
-        q[part.p_idx] = reference.motion.sample(float(t)).x
+    times = np.linspace(0.0, duration, samples)
+    Q = np.empty((samples, q.size))
+    Qd = np.zeros((samples, q.size))
+    for k, t in enumerate(times):
+        ref = reference.motion.sample(float(t))
+        q[part.p_idx] = ref.x
         rep = dyn.solve_omega(q)
         if not rep.converged:
             raise InfeasibleConstraint(
@@ -234,9 +252,14 @@ def check_reference(
         _, J = dyn.constraint.compute_jacobian(q)
         J1 = J.take(part.f_idx, axis=1)
         try:
-            cond = partition_condition(J, np.linalg.inv(J1))
+            J1inv = np.linalg.inv(J1)
+            cond = partition_condition(J, J1inv)
+            # q̇ = T2 ẋ2d: the q2 rows ẋ2d, the q1 rows −J1⁻¹ J2 ẋ2d
+            Qd[k, part.p_idx] = ref.xd
+            Qd[k, part.f_idx] = -J1inv @ (J.take(part.p_idx, axis=1) @ ref.xd)
         except np.linalg.LinAlgError:
             cond = float("inf")
+        Q[k] = q
         worst = max(worst, cond)
         if not cond <= 100.0:
             raise SingularPartition(
@@ -246,6 +269,20 @@ def check_reference(
                 f"singular at t = {t:.2f} s (cond(J1) = {cond:.3g}); change the trajectory or "
                 "[partition] force_coordinates",
             )
+    if limits:
+        model = scenario.robot.model
+        names = scenario.robot.joint_names_v
+        fix_p = "reduce the amplitude, move the start or the surface, or set [robot] limits = false"
+        fix_v = "slow the trajectory (omega, times) or set [robot] limits = false"
+        what = "the desired trajectory"
+        check_joint_limits(model, names, times, Q, Qd, what, fix_p, fix_v)
+        dense = np.linspace(0.0, duration, 10 * samples)
+        Q2 = np.tile(Q[0], (dense.size, 1))
+        Qd2 = np.zeros_like(Q2)
+        for k, t in enumerate(dense):
+            ref = reference.motion.sample(float(t))
+            Q2[k, part.p_idx], Qd2[k, part.p_idx] = ref.x, ref.xd
+        check_joint_limits(model, names, dense, Q2, Qd2, what, fix_p, fix_v)
     return worst
 
 
@@ -362,7 +399,7 @@ def build_experiment(
             plant_text,
             path=None,
             name=f"{robot.name} (truth plant)",
-            locked_joints=robot.locked_joints,
+            locked_joints=robot.locked,
             gravity=list(robot.model.gravity.linear),
             package_dirs=robot.package_dirs,
         )
@@ -377,7 +414,19 @@ def build_experiment(
             ds.time,
         )
         baumgarte = sim.baumgarte if sim.drift in ("baumgarte", "both") else 0.0
-        plant = TruthPlant(plant_robot, scenario.constraint.constraints, disturbance, baumgarte)
+    except ConstrainedControlError as exc:
+        _add_context(exc, where, "[plant]")
+        raise
+    sides = build_sides(scenario, reference)
+    try:
+        plant = TruthPlant(
+            plant_robot,
+            scenario.constraint.constraints,
+            disturbance,
+            baumgarte,
+            limits=spec.robot.limits,
+            sides=sides,
+        )
     except ConstrainedControlError as exc:
         _add_context(exc, where, "[plant]")
         raise
@@ -420,7 +469,7 @@ def build_experiment(
                         payload,
                         overrides,
                         seed=plant_seed + 1,
-                        locked_joints=robot.locked_joints,
+                        locked_joints=robot.locked,
                     )
                     bound = RegressorBound(theta, disturbance.bound(), gains.alpha, rs.margin)
                 description.update(
@@ -445,6 +494,8 @@ def build_experiment(
             drift=sim.drift,
             max_position_error=sim.max_position_error,
             max_torque=sim.max_torque,
+            position_tolerance=sim.tolerance.position,
+            force_tolerance=sim.tolerance.force,
         )
     except SpecError:
         raise
@@ -469,10 +520,39 @@ def build_experiment(
         disturbance=ds.kind,
         force_coordinates=dyn.partition.force_names if dyn.partition else [],
         position_coordinates=dyn.partition.position_names if dyn.partition else [],
+        limits=spec.robot.limits,
+        contact_sides=[float(x) for x in sides],
+        tolerance={"position": settings.position_tolerance, "force": settings.force_tolerance},
     )
     return Experiment(
         scenario, reference, ctrl, plant, plant_text, settings, noise, description, task
     )
+
+
+def build_sides(scenario: Scenario, reference: TaskReference) -> np.ndarray:
+    """The side s of each constraint row for the truth plant (README "Contact that only
+    pushes"; :func:`~constrained_control.simulation.outcome.contact_sides`): the unilateral
+    rows of the spec's ``[[constraint]]`` tables (``bilateral``), their side from the start
+    configuration as the spec gives it (``[initial]``, before projection) and the desired force
+    λd after its ramp.
+
+    Raises:
+        SpecError: A desired force that pulls on a unilateral row (``[[constraint]] #i``).
+    """
+    from .errors import PullingContact
+    from .scenario import _initial_configuration
+
+    spec = _spec_of(scenario)
+    where = str(scenario.path or "<dict>")
+    cs = scenario.constraint
+    bilateral = [c.bilateral for c in spec.constraint]
+    if not unilateral_rows(cs, bilateral):
+        return np.zeros(cs.m)
+    q_given = _initial_configuration(scenario.robot, spec, where)
+    try:
+        return contact_sides(cs, q_given, reference.force.value, bilateral)
+    except PullingContact as exc:
+        raise SpecError(where, f"[[constraint]] #{exc.constraint + 1}", str(exc)) from exc
 
 
 def _add_context(exc: Exception, where: str, table: str) -> None:
@@ -498,6 +578,7 @@ __all__ = [
     "build_experiment",
     "build_gains",
     "build_reference",
+    "build_sides",
     "default_out_dir",
     "is_task_space",
     "load_experiment",

@@ -1,12 +1,12 @@
 """Scenario specs: TOML files describing a robot, its constraints and (later) the task.
 
 The format (README "Scenario spec"): a ``[robot]`` table (``example`` or ``urdf``,
-``locked_joints``, ``gravity``, ``package_dirs``), one ``[[constraint]]`` table per constraint
-(``frame``, ``surface`` and that surface's keys), an optional ``[partition]`` with
-``force_coordinates`` and an optional ``[initial]`` configuration. The file is parsed with
-:mod:`tomllib` and validated with pydantic: unknown keys, wrong types, wrong vector lengths
-and non-finite numbers are errors that name the file, the table and the key. Spec text is
-data only; nothing in it is evaluated.
+``locked_joints``, ``gravity``, ``package_dirs``, ``limits``), one ``[[constraint]]`` table per
+constraint (``frame``, ``surface``, ``bilateral`` and that surface's keys), an optional
+``[partition]`` with ``force_coordinates`` and an optional ``[initial]`` configuration. The file
+is parsed with :mod:`tomllib` and validated with pydantic: unknown keys, wrong types, wrong
+vector lengths and non-finite numbers are errors that name the file, the table and the key. Spec
+text is data only; nothing in it is evaluated.
 
 Specs are untrusted input, so their size is bounded too: a file of at most
 :data:`MAX_SPEC_BYTES`, tables and arrays nested at most :data:`MAX_SPEC_NESTING` deep, names
@@ -38,6 +38,7 @@ from pydantic import (
 from . import _validate
 from .errors import echo, suggest
 from .robot import MAX_NAME
+from .simulation.outcome import DEFAULT_FORCE_TOLERANCE, DEFAULT_POSITION_TOLERANCE
 
 _CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
 
@@ -86,14 +87,21 @@ def _nonzero(v: list[float], what: str) -> list[float]:
 
 
 class RobotSpec(BaseModel):
-    """``[robot]``: where the model comes from."""
+    """``[robot]``: where the model comes from.
+
+    ``locked_joints``: a list of joint names (locked at zero) or a table name → value [rad or
+    m] (locked at that value). ``limits``: whether the URDF's joint limits count (position and
+    velocity limits checked along the reference before the run and reported after it; effort
+    limits saturating the truth plant's drives); true by default.
+    """
 
     model_config = _CONFIG
     example: Name | None = None
     urdf: PathText | None = None
-    locked_joints: Names = []
+    locked_joints: Names | Annotated[dict[Name, float], Field(max_length=MAX_NAMES)] = []
     gravity: Vec3 | None = None
     package_dirs: Annotated[list[PathText], Field(max_length=MAX_NAMES)] = []
+    limits: bool = True
 
     @model_validator(mode="after")
     def _one_source(self) -> RobotSpec:
@@ -103,19 +111,25 @@ class RobotSpec(BaseModel):
 
 
 #: Keys of a ``[[constraint]]`` table that are not its surface kind's.
-CONSTRAINT_KEYS = ("frame", "surface")
+CONSTRAINT_KEYS = ("frame", "surface", "bilateral")
 
 
 class ConstraintSpec(BaseModel):
-    """``[[constraint]]``: ``frame``, ``surface`` (a registered kind) and that kind's keys.
+    """``[[constraint]]``: ``frame``, ``surface`` (a registered kind), ``bilateral`` and the
+    kind's keys.
 
     The kind's keys are validated by the kind's own model (:mod:`constrained_control.surfaces`)
-    in :func:`validate_spec`; they are kept in :attr:`surface_keys`.
+    in :func:`validate_spec`; they are kept in :attr:`surface_keys`. ``bilateral``: whether the
+    surface holds the tool on both sides (a slot, a rail) or only pushes (unilateral contact,
+    README "Contact that only pushes"). Absent: one-row surfaces (plane, sphere, cylinder, a
+    registered one-row kind) are unilateral, surfaces of two or three rows (circle, line,
+    point) bilateral; ``bilateral = false`` is refused for those.
     """
 
     model_config = ConfigDict(extra="allow", allow_inf_nan=False, strict=True, frozen=True)
     frame: Name
     surface: Name
+    bilateral: bool | None = None
 
     @property
     def surface_keys(self) -> dict[str, Any]:
@@ -420,8 +434,22 @@ class NoiseSpec(BaseModel):
     lam: NonNegative | NonNegativeRange = 0.0
 
 
+class ToleranceSpec(BaseModel):
+    """``[simulation] tolerance``: what an ``ok`` run must reach over its last 20 %.
+
+    ``position``: the largest ‖x2 − x2d‖ [rad or m] (``position_error_final``; default
+    0.05); ``force``: the largest ‖λ − λd‖ [N] (``force_error_final``; default 2 N). Beyond
+    either, a run that reached its duration is ``poor_tracking``.
+    """
+
+    model_config = _CONFIG
+    position: PositiveFloat = DEFAULT_POSITION_TOLERANCE
+    force: PositiveFloat = DEFAULT_FORCE_TOLERANCE
+
+
 class SimulationSpec(BaseModel):
-    """``[simulation]``: duration, integration, drift handling, divergence limits, seed."""
+    """``[simulation]``: duration, integration, drift handling, divergence limits, seed, and
+    the tracking tolerance of an ``ok`` status."""
 
     model_config = _CONFIG
     duration: PositiveFloat = 10.0
@@ -432,6 +460,7 @@ class SimulationSpec(BaseModel):
     seed: int = 0
     max_position_error: PositiveFloat = 3.0
     max_torque: PositiveFloat = 1e4
+    tolerance: ToleranceSpec = ToleranceSpec()
 
 
 class ScenarioSpec(BaseModel):
@@ -645,6 +674,14 @@ def _check_constraint_tables(data: Mapping[str, Any], path: str) -> None:
         except InvalidConstraint as exc:
             raise SpecError(path, where, str(exc)) from exc
         keys = {k: v for k, v in item.items() if k not in CONSTRAINT_KEYS}
+        if item.get("bilateral") is False and kind.rows > 1:
+            raise SpecError(
+                path,
+                where,
+                f"bilateral = false: a {echo(name)} surface has {kind.rows} rows (a ring, a rail "
+                "or a point), which hold both ways; only one-row surfaces can be unilateral "
+                "contacts: remove the key",
+            )
         try:
             kind.keys.model_validate(keys)
         except ValidationError as exc:

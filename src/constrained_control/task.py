@@ -973,6 +973,7 @@ def plan_task(
     path: TaskPath,
     spin: SpinProfile | None = None,
     rate: float = PATH_RATE,
+    limits: bool = True,
 ) -> TaskPlan:
     """Inverse kinematics along the path, the checks, and x2d(t).
 
@@ -985,6 +986,7 @@ def plan_task(
         path: The world path (on the tool point's surface).
         spin: ψd(t) (held at the start value when None).
         rate: Samples per second [Hz].
+        limits: Check the URDF's joint position and velocity limits (``[robot] limits``).
 
     Raises:
         InvalidTrajectory: No single tool surface, too few joints.
@@ -1053,7 +1055,8 @@ def plan_task(
         worst_kkt = max(worst_kkt, sol.posture)
 
     names = _joint_names(scenario)
-    _check_position_limits(robot.model, names, times, Q)
+    if limits:
+        _check_position_limits(robot.model, names, times, Q)
 
     # the partition: the user's, or the best conditioned along the path
     Js = np.array([cs.compute_jacobian(q)[1] for q in Q])
@@ -1075,7 +1078,8 @@ def plan_task(
         )
 
     motion = WaypointReference(times, Q[:, part.p_idx])
-    _check_velocity_limits(robot.model, names, times, Q)
+    if limits:
+        _check_velocity_limits(robot.model, names, times, Q)
     spline_error = _check_spline(scenario, path, motion, part, times, Q, tool)
     scenario.q0 = q_start.copy()
     summary = {
@@ -1115,12 +1119,43 @@ def _units(model: pin.Model) -> list[str]:
     return units
 
 
-def _check_position_limits(
-    model: pin.Model, names: Sequence[str], times: np.ndarray, Q: np.ndarray
+def check_joint_limits(
+    model: pin.Model,
+    names: Sequence[str],
+    times: np.ndarray,
+    Q: np.ndarray,
+    Qd: np.ndarray,
+    what: str,
+    fix_position: str,
+    fix_velocity: str,
 ) -> None:
-    """q(t) within the URDF's position limits (unlimited joints have huge bounds); refuses the
-    earliest sample past one."""
-    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    """q(t) within the URDF's position limits and |q̇(t)| within its velocity limits, at the
+    samples ``times`` (K,) of ``Q``, ``Qd`` (K, nv); refuses the earliest sample past one.
+
+    The rule of :func:`constrained_control.robot.joint_limits` for absent and zero limits.
+    ``what`` names the motion in the message (``"the desired trajectory"``), ``fix_*`` end it.
+
+    Raises:
+        JointLimitOnPath: The time, the joint, the value and the limit, in one line.
+    """
+    _check_position_limits(model, names, times, Q, what=what, fix=fix_position)
+    _check_velocity_limits(model, names, times, Q, Qd, what=what, fix=fix_velocity)
+
+
+def _check_position_limits(
+    model: pin.Model,
+    names: Sequence[str],
+    times: np.ndarray,
+    Q: np.ndarray,
+    what: str = "following the path",
+    fix: str = "move the path or change [initial] (the start posture)",
+) -> None:
+    """q(t) within the URDF's position limits (unlimited joints have huge bounds, a joint
+    without a range, lower >= upper, none); refuses the earliest sample past one."""
+    from .robot import joint_limits
+
+    lim = joint_limits(model)
+    lo, hi = lim.lower, lim.upper
     unit = _units(model)
     tol = 1e-9
     below, above = (Q - lo) < -tol, (Q - hi) > tol
@@ -1135,23 +1170,34 @@ def _check_position_limits(
         "position",
         float(Q[k, j]),
         float(limit),
-        f"following the path takes joint {names[j]!r} to {Q[k, j]:.4g} {unit[j]} at "
-        f"{_at(float(times[k]))}, past its {side} position limit {limit:.4g} {unit[j]}; move "
-        "the path or change [initial] (the start posture)",
+        f"{what} takes joint {names[j]!r} to {Q[k, j]:.4g} {unit[j]} at "
+        f"{_at(float(times[k]))}, past its {side} position limit {limit:.4g} {unit[j]}; {fix}",
     )
 
 
 def _check_velocity_limits(
-    model: pin.Model, names: Sequence[str], times: np.ndarray, Q: np.ndarray
+    model: pin.Model,
+    names: Sequence[str],
+    times: np.ndarray,
+    Q: np.ndarray,
+    Qd: np.ndarray | None = None,
+    what: str = "following the path",
+    fix: str = "slow the path (period, times or speed)",
 ) -> None:
-    """|q̇_j(t)| ≤ the URDF's velocity limit, along the clamped spline of q(t) (= T2 ẋ2d)."""
-    vmax = np.asarray(model.velocityLimit, dtype=float)
-    limited = np.isfinite(vmax) & (vmax > 0.0) & (vmax < 1e300)
+    """|q̇_j(t)| ≤ the URDF's velocity limit: at the samples of ``Qd`` when given, else along
+    the clamped spline of q(t) (= T2 ẋ2d)."""
+    from .robot import joint_limits
+
+    vmax = joint_limits(model).velocity
+    limited = np.isfinite(vmax)
     if not np.any(limited):
         return
     unit = _units(model)
-    dense = np.linspace(0.0, float(times[-1]), 2 * times.size - 1)
-    qd = CubicSpline(times, Q, axis=0, bc_type="clamped")(dense, 1)
+    if Qd is None:
+        dense = np.linspace(0.0, float(times[-1]), 2 * times.size - 1)
+        qd = CubicSpline(times, Q, axis=0, bc_type="clamped")(dense, 1)
+    else:
+        dense, qd = np.asarray(times, dtype=float), np.asarray(Qd, dtype=float)
     over = (np.abs(qd) > vmax) & limited
     hits = np.argwhere(over)
     if hits.size:
@@ -1162,9 +1208,8 @@ def _check_velocity_limits(
             "velocity",
             float(qd[k, j]),
             float(vmax[j]),
-            f"following the path moves joint {names[j]!r} at {abs(qd[k, j]):.3g} {unit[j]}/s at "
-            f"{_at(float(dense[k]))}, past its velocity limit {vmax[j]:.3g} {unit[j]}/s; slow "
-            "the path (period, times or speed)",
+            f"{what} moves joint {names[j]!r} at {abs(qd[k, j]):.3g} {unit[j]}/s at "
+            f"{_at(float(dense[k]))}, past its velocity limit {vmax[j]:.3g} {unit[j]}/s; {fix}",
         )
 
 
@@ -1244,7 +1289,7 @@ def plan_from_spec(scenario: Scenario) -> TaskPlan:
         surface = scenario.constraint.constraints[tool].surface
         toward = scenario.constraint.compute_points(scenario.q0)[tool]
         path = path_from_spec(tr, surface, toward)
-        return plan_task(scenario, path, SpinProfile.from_spec(tr.spin))
+        return plan_task(scenario, path, SpinProfile.from_spec(tr.spin), limits=spec.robot.limits)
     except SpecError:
         raise
     except ConstrainedControlError as exc:
