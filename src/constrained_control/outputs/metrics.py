@@ -8,6 +8,13 @@ A task-space run (``[trajectory] space = "task"``) logs the desired and actual t
 ``p_d``, ``p_tool`` (k, 3) [m] and, with a tool ``axis``, ``axis_error`` (k,) [rad]; its
 metrics add ``task_position_error_rms`` and ``task_position_error_final`` [m] (the distance
 |p_tool − p_d|) and ``task_orientation_error_max`` [rad].
+
+With the URDF's limits on (``[robot] limits``, the log's ``limit_*`` entries), the metrics add
+``saturation_time_s`` (per joint: seconds its commanded |τ| exceeded its effort limit, held
+for a control period, so the plant applied the limit), ``saturation_time_total_s`` (seconds any
+joint did) and ``joint_limit_violation_max`` [rad or m] (how far q passed a position limit,
+0 when it never did). ``metrics.json``'s ``warnings`` lists the run's warnings (saturation,
+velocity limits: ``SimulationResult.warnings``) and those of writing the run.
 """
 
 from __future__ import annotations
@@ -17,13 +24,18 @@ from typing import Any
 
 import numpy as np
 
+from ..simulation.outcome import (
+    FINAL_FRACTION,
+    final_slice,
+    limit_violation,
+    saturation_times,
+    tracking_errors,
+)
 from ..simulation.simulate import SimulationResult
 
-FINAL_FRACTION = 0.2
+_final_slice = final_slice
 
-
-def _final_slice(n: int) -> slice:
-    return slice(max(0, math.floor(n * (1.0 - FINAL_FRACTION))), n)
+__all__ = ["FINAL_FRACTION", "compute_metrics", "json_safe", "limit_metrics", "task_metrics"]
 
 
 def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]:
@@ -36,7 +48,9 @@ def compute_metrics(result: SimulationResult, joint_names: list[str]) -> dict[st
     ``lyapunov_initial``/``lyapunov_final`` [J], ``chattering_time`` [s or null], ``steps``,
     ``sim_time_s``, ``wall_time_s``, ``realtime_factor`` (simulated s per wall s); for a
     task-space run also ``task_position_error_rms``, ``task_position_error_final`` [m] and,
-    with a tool axis, ``task_orientation_error_max`` [rad] (:func:`task_metrics`).
+    with a tool axis, ``task_orientation_error_max`` [rad] (:func:`task_metrics`); with limits
+    on, ``saturation_time_s``, ``saturation_time_total_s``, ``joint_limit_violation_max``
+    (:func:`limit_metrics`).
     """
     with np.errstate(all="ignore"):  # a run that blew up gives inf, reported as such
         return _compute(result, joint_names)
@@ -51,7 +65,7 @@ def _compute(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]
         return out
     pos = np.linalg.norm(log["x2"] - log["x2d"], axis=1)
     force = np.linalg.norm(log["lam"] - log["lam_d"], axis=1)
-    fin = _final_slice(n)
+    pos_final, force_final = tracking_errors(log)
     tau = log["tau"]
     tv = np.abs(np.diff(tau, axis=0)).sum(axis=0) if n > 1 else np.zeros(tau.shape[1])
     V = log["V"]
@@ -63,10 +77,10 @@ def _compute(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]
 
     out.update(
         position_error_rms=float(np.sqrt(np.mean(pos**2))),
-        position_error_final=float(pos[fin].max()),
+        position_error_final=pos_final,
         position_error_max=float(pos.max()),
         force_error_rms=float(np.sqrt(np.mean(force**2))),
-        force_error_final=float(force[fin].max()),
+        force_error_final=force_final,
         constraint_violation_max=float(log["drift"].max()),
         torque_peak={
             name: float(x) for name, x in zip(joint_names, np.abs(tau).max(axis=0), strict=True)
@@ -82,6 +96,29 @@ def _compute(result: SimulationResult, joint_names: list[str]) -> dict[str, Any]
         projections=int(result.extra.get("projections", 0)),
     )
     out.update(task_metrics(log))
+    out.update(limit_metrics(log, joint_names))
+    return out
+
+
+def limit_metrics(log: dict[str, np.ndarray], joint_names: list[str]) -> dict[str, Any]:
+    """The limit metrics of a log with the plant's ``limit_*`` entries (empty without them).
+
+    ``saturation_time_s``: per joint, the seconds its drive saturated (commanded |τ| above
+    the effort limit, each tick's torque held for one control period); ``saturation_time_total_s``:
+    the seconds at least one drive did; ``joint_limit_violation_max``: the largest excursion of
+    q past a position limit [rad or m] (0 when none).
+    """
+    out: dict[str, Any] = {}
+    sat = saturation_times(log)
+    if sat is not None:
+        per, total = sat
+        out["saturation_time_s"] = {
+            name: float(x) for name, x in zip(joint_names, per, strict=True)
+        }
+        out["saturation_time_total_s"] = total
+    viol = limit_violation(log)
+    if viol is not None:
+        out["joint_limit_violation_max"] = viol.amount
     return out
 
 

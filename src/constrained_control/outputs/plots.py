@@ -15,6 +15,12 @@
 Non-finite values are drawn as gaps; a figure that cannot be drawn at all (an axis range past
 float64) raises, and :func:`~constrained_control.outputs.write_run` reports it.
 
+A run that lost a one-sided contact (the log's ``contact_lost``: [t, row, λ]) has that moment
+marked on every figure against time: a red dotted vertical line with a legend entry giving the
+time, the row and λ. The torque figures draw the joint's effort limit (the log's
+``limit_effort``, when finite) as dash-dotted lines at ±e, in the legend when the commanded
+torque passed it (the plant applied the limit).
+
 The y-range of the force-error and torque figures ignores the start-up transient (the first
 reading is the contact force before the first command, with τ = 0): it is set by the data after
 the first :data:`TRANSIENT_FRACTION` of the run (:func:`robust_limits`). When the transient goes
@@ -210,6 +216,8 @@ def figure_builders(
             f"row_labels has {len(labels)} labels for {m} constraint rows; give one per row "
             f"(ConstraintSet.row_labels)"
         )
+    mark = _event_marker(log, labels)
+    effort = np.asarray(log.get("limit_effort", np.full(tau.shape[1], np.inf)), dtype=float)
 
     def trajectory() -> Figure:
         fig, (top, bottom) = _figure(rows=2)
@@ -227,6 +235,8 @@ def figure_builders(
         for i, name in enumerate(position_names):
             label = f"{name} desired x2d" if len(position_names) == 1 else "desired x2d (each)"
             top.plot(t, x2d[:, i], **DESIRED_STYLE, label=label if i == 0 else None, zorder=3)
+        mark(top)
+        mark(bottom, label=False)
         _finish(top, "x2 [rad]", "Trajectory and desired trajectory" + suffix, True, xlabel=False)
         bottom.axhline(0.0, **DESIRED_STYLE)
         _finish(bottom, "x2 - x2d [rad]", "", False)
@@ -236,6 +246,7 @@ def figure_builders(
         fig, (ax,) = _figure()
         for i, name in enumerate(position_names):
             ax.plot(t, x2[:, i] - x2d[:, i], style, label=name)
+        mark(ax)
         _finish(ax, "x2 - x2d [rad]", "Position error" + suffix, True)
         return fig
 
@@ -244,6 +255,7 @@ def figure_builders(
         for i in range(m):
             ax.plot(t, err[:, i], style, label=labels[i])
         _apply_limits(ax, t, err, "N")
+        mark(ax)
         _finish(ax, "lambda - lambda_d [N]", "Force error" + suffix, True)
         return fig
 
@@ -252,8 +264,23 @@ def figure_builders(
             fig, (ax,) = _figure()
             ax.plot(t, tau[:, j], style)
             lim = _apply_limits(ax, t, tau[:, j], "N m")
+            e = float(effort[j])
+            saturated = bool(np.isfinite(e) and np.any(np.abs(tau[:, j]) > e))
+            if np.isfinite(e):
+                for sign in (1.0, -1.0):
+                    ax.axhline(
+                        sign * e,
+                        color="0.35",
+                        linestyle="-.",
+                        linewidth=0.9,
+                        label=f"effort limit ±{e:.3g} N m (saturated)"
+                        if saturated and sign > 0
+                        else None,
+                    )
+                ax.set_ylim(lim.low, lim.high)
+            marked = mark(ax)
             heading = f"Torque applied to joint {j + 1} ({name})" + suffix
-            _finish(ax, f"tau_{j + 1} [N m]", heading, lim.clipped)
+            _finish(ax, f"tau_{j + 1} [N m]", heading, lim.clipped or saturated or marked)
             return fig
 
         return build
@@ -266,8 +293,32 @@ def figure_builders(
     for j, name in enumerate(joint_names):
         out.append((figure_name(5 + j, f"torque_{name}"), torque(j, name)))
     if "p_d" in log and "p_tool" in log:
-        out.append(("fig_task_path.png", lambda: task_path_figure(log, title)))
+        out.append(("fig_task_path.png", lambda: task_path_figure(log, title, labels)))
     return out
+
+
+def _event_marker(log: dict[str, np.ndarray], labels: Sequence[str]) -> Callable[..., bool]:
+    """``mark(ax, label=True)``: draw the contact loss of the log on ``ax`` (a red dotted line
+    at its time, in the legend unless ``label`` is False); returns whether it drew one."""
+    event = np.asarray(log.get("contact_lost", ()), dtype=float).reshape(-1)
+
+    def mark(ax: Axes, label: bool = True) -> bool:
+        if event.size != 3 or not np.isfinite(event[0]):
+            return False
+        row = int(event[1])
+        what = labels[row] if 0 <= row < len(labels) else f"row {row}"
+        ax.axvline(
+            float(event[0]),
+            color="red",
+            linestyle=":",
+            linewidth=1.4,
+            label=f"contact lost ({what}, lambda = {event[2]:.3g} N) at t = {event[0]:.3f} s"
+            if label
+            else None,
+        )
+        return True
+
+    return mark
 
 
 def path_view(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -290,9 +341,11 @@ def path_view(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, np.vstack([u, np.cross(n, u)])
 
 
-def task_path_figure(log: dict[str, np.ndarray], title: str = "") -> Figure:
+def task_path_figure(
+    log: dict[str, np.ndarray], title: str = "", row_labels: Sequence[str] | None = None
+) -> Figure:
     """The desired (dashed black) and actual (solid) tool paths in the view plane of
-    :func:`path_view` [mm], and |p_tool − p_d| against time [mm]."""
+    :func:`path_view` [mm], and |p_tool − p_d| against time [mm] (with a contact loss marked)."""
     suffix = f" — {title}" if title else ""
     t = _plottable(log["t"])
     pd = _plottable(np.asarray(log["p_d"]).reshape(-1, 3))
@@ -314,7 +367,10 @@ def task_path_figure(log: dict[str, np.ndarray], title: str = "") -> Figure:
     left.grid(alpha=0.3)
     err = 1e3 * np.linalg.norm(pa - pd, axis=1)
     right.plot(t, err, "-" if t.size > 2 else ".-", color="C3")
-    _finish(right, "|p_tool - p_d| [mm]", "Distance from the desired point", False)
+    m = np.asarray(log["lam"]).reshape(t.size, -1).shape[1] if "lam" in log else 0
+    labels = list(row_labels) if row_labels is not None else [f"row {i}" for i in range(m)]
+    marked = _event_marker(log, labels)(right)
+    _finish(right, "|p_tool - p_d| [mm]", "Distance from the desired point", marked)
     fig.text(
         0.01,
         0.01,

@@ -85,7 +85,7 @@ def write_run(
     metrics["run"] = description or {}
     own = not isinstance(out_dir, RunDirectory)
     rd = RunDirectory.open(out_dir) if not isinstance(out_dir, RunDirectory) else out_dir
-    warnings: list[str] = []
+    warnings: list[str] = list(result.warnings)  # the run's (saturation ...), then writing's
     try:
         stage = rd.stage()
         try:

@@ -1,12 +1,13 @@
 """A sweep's summary: ``summary.json``, the table printed at the end, and two figures.
 
-Per controller: ``runs``, the fraction of each status, and over the runs that finished
-(``ok``) the p50, p95 and max of ``position_error_final`` [rad or m] and ``force_error_final``
-[N] (the maxima over the last 20 % of each run; percentiles by linear interpolation,
-``numpy.percentile``); ``worst`` — a run that did not finish (diverged, left the manifold ...),
-else the largest ``position_error_final`` — and ``median`` (the lower median of
-``position_error_final`` over the finished runs), each with its run, seed, status and errors
-(runs whose draw could not be built, status ``error``, are counted in the fractions only).
+Per controller: ``runs``, the fraction of each status, and over the runs that finished (reached
+their duration: ``ok``, ``poor_tracking`` or ``joint_limit``) the p50, p95 and max of
+``position_error_final`` [rad or m] and ``force_error_final`` [N] (the maxima over the last 20 %
+of each run; percentiles by linear interpolation, ``numpy.percentile``); ``worst`` — a run that
+did not finish (diverged, left the manifold ...), else the largest ``position_error_final`` —
+and ``median`` (the lower median of ``position_error_final`` over the finished runs), each with
+its run, seed, status and errors (runs whose draw could not be built, status ``error``, are
+counted in the fractions only).
 
 Figures: ``cdf.png``, the empirical CDF of the two final errors per controller (log scale), and
 ``error_vs_params.png``, ``position_error_final`` against each drawn parameter.
@@ -23,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ..simulation.outcome import COMPLETED
 
 __all__ = ["ERRORS", "format_table", "pick_runs", "summarize", "write_figures", "write_json"]
 
@@ -61,11 +64,15 @@ def pick_runs(
 
     def badness(r: dict[str, Any]) -> tuple[int, float, int]:
         x = _value(r, "position_error_final")
-        return (int(r.get("status") != "ok"), x if not math.isnan(x) else math.inf, -int(r["run"]))
+        return (
+            int(r.get("status") not in COMPLETED),
+            x if not math.isnan(x) else math.inf,
+            -int(r["run"]),
+        )
 
     worst = max(rows, key=badness)
     ok = sorted(
-        (r for r in rows if r.get("status") == "ok"), key=lambda r: (badness(r)[1], r["run"])
+        (r for r in rows if r.get("status") in COMPLETED), key=lambda r: (badness(r)[1], r["run"])
     )
     median = ok[(len(ok) - 1) // 2] if ok else None
     return worst, median
@@ -81,7 +88,7 @@ def summarize(
         mine = [r for r in rows if r["controller"] == c]
         n = len(mine)
         counts = Counter(str(r.get("status")) for r in mine)
-        ok = [r for r in mine if r.get("status") == "ok"]
+        ok = [r for r in mine if r.get("status") in COMPLETED]
         entry: dict[str, Any] = {
             "runs": n,
             "status": {k: counts[k] / n for k in sorted(counts)} if n else {},
@@ -183,7 +190,7 @@ def write_figures(
         for ax, (key, label, unit) in zip(axes, ERRORS, strict=True):
             for c in controllers:
                 mine = [r for r in rows if r["controller"] == c]
-                vals = np.sort([_value(r, key) for r in mine if r.get("status") == "ok"])
+                vals = np.sort([_value(r, key) for r in mine if r.get("status") in COMPLETED])
                 vals = vals[np.isfinite(vals)]
                 failed = len(mine) - vals.size
                 if vals.size == 0:
@@ -220,8 +227,8 @@ def write_figures(
             for ax, p in zip(grid, shown, strict=False):
                 for k, c in enumerate(controllers):
                     mine = [r for r in rows if r["controller"] == c and r.get(p) is not None]
-                    ok = [r for r in mine if r.get("status") == "ok"]
-                    bad = [r for r in mine if r.get("status") != "ok"]
+                    ok = [r for r in mine if r.get("status") in COMPLETED]
+                    bad = [r for r in mine if r.get("status") not in COMPLETED]
                     x = np.array([_value(r, p) for r in ok])
                     y = np.array([_value(r, "position_error_final") for r in ok])
                     ax.scatter(x, y, s=9, color=f"C{k}", label=c, alpha=0.7)
