@@ -13,9 +13,9 @@ Mutants:
   identically zero and the second mutant is *equivalent* (no program can tell them apart);
   the check confirms H = 0 on random samples and lists it as such;
 - in a copy of the sources: a 0.1 % perturbation of each of T2, Ṫ2, C2*, τ22 (the paper's
-  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, Baumgarte's sign, the
-  drives' saturation and its order with the disturbance, the one-sided contact's sign rule, its
-  tolerance and where it is checked).
+  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, the Cholesky factor
+  of the KKT solve, Baumgarte's sign, the drives' saturation and its order with the
+  disturbance, the one-sided contact's sign rule, its tolerance and where it is checked).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (the compiled functions run as Python: the same
 source, no compilation per mutant), first unmutated (they must pass), then once per mutant
@@ -163,6 +163,13 @@ SOURCE_MUTANTS = [
         path="constrained_control/fused.py",
         old="    if mode <= 1:\n        check_contact(t, a.pc, pw)",
         new="    if mode == 0:\n        check_contact(t, a.pc, pw)",
+    ),
+    Mutant(
+        "cholesky",
+        "the small Cholesky factor (truth plant's KKT solve, reduced forward) off by 0.05 %",
+        path="constrained_control/linalg.py",
+        old="L[j, j] = math.sqrt(s)",
+        new="L[j, j] = math.sqrt(1.001 * s)",
     ),
     Mutant(
         "baumgarte",
