@@ -307,3 +307,81 @@ def test_cli_limits_off_and_joint_limit_refusal(tmp_path: Path) -> None:
     assert metrics["run"]["limits"] is False
     assert metrics["status"] in ("ok", "poor_tracking", "diverged"), metrics["reason"]
     assert res.returncode == (0 if metrics["status"] == "ok" else 2)
+
+
+CONSTANT = REPO / "robots" / "two_link" / "paper_constant_layer.toml"
+
+
+def constant_variant(tmp_path: Path, edits: list[tuple[str, str]], name: str) -> Path:
+    text = CONSTANT.read_text(encoding="utf-8")
+    text = text.replace('urdf = "two_link.urdf"', f'urdf = "{TWO_LINK_URDF}"')
+    for old, new in edits:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+UNILATERAL = (
+    next(ln for ln in CONSTANT.read_text().splitlines() if ln.startswith("bilateral")),
+    "",
+)
+
+
+def test_cli_contact_lost_is_written_and_marked(tmp_path: Path) -> None:
+    """The constant-layer paper run made unilateral, with an elbow torque step of −10 N m at
+    t = 1.0005 s: λ falls by √2 · 10 N from ≈ 10 N to ≈ −4.1 N (tests/test_simulation.py), a
+    pull. From the CLI: exit 2, one ``error: run contact_lost`` line with the time and row, the
+    folder loads with the event in its log, and the figures are written."""
+    spec = constant_variant(
+        tmp_path,
+        [
+            UNILATERAL,
+            ('kind = "constant"\nvalue = [1.0, 1.0]', 'kind = "step"\nvalue = [0.0, -10.0]\n'
+             "time = 1.0005"),
+        ],
+        "lost.toml",
+    )  # fmt: skip
+    out = tmp_path / "run"
+    res = cli(str(spec), "--out", str(out), "--quiet", "--duration", "1.5")
+    assert res.returncode == 2, res.stderr
+    errors = [ln for ln in stderr_lines(res.stderr) if ln.startswith("error: ")]
+    assert len(errors) == 1, errors
+    assert errors[0].startswith("error: run contact_lost: t = 1.001 s: contact lost on row 0")
+    assert "everything up to then" in errors[0]
+    run = load_run(out)
+    assert run.metrics["status"] == "contact_lost" and run.metrics["run"]["contact_sides"] == [1.0]
+    t_lost, row, lam = run.log["contact_lost"]
+    assert (t_lost, row) == (pytest.approx(1.001, abs=1e-12), 0.0)
+    assert lam == pytest.approx(float(run.log["lam"][-1, 0]) - 10.0 * math.sqrt(2.0), abs=0.05)
+    assert run.log["t"][-1] == pytest.approx(1.0)
+    assert (out / "fig4_force_error.png").is_file()
+
+
+def test_cli_refuses_a_pulling_desired_force_and_a_bad_locked_value(tmp_path: Path) -> None:
+    """Start outside the circle (elbow 1.2 rad < π/2: h > 0, the surface pushes outward) with
+    λd = −10 N (a pull): one line naming the constraint and the fix, nothing written. A joint
+    locked past its URDF limit (±6.3 rad): one line with the limits."""
+    spec = constant_variant(
+        tmp_path,
+        [
+            UNILATERAL,
+            ("elbow = 1.5707963267948966", "elbow = 1.2"),
+            ("force = 10.0", "force = -10.0"),
+        ],
+        "pull.toml",
+    )
+    res = cli(str(spec), "--out", str(tmp_path / "a"), "--quiet", "--duration", "1")
+    lines = stderr_lines(res.stderr)
+    assert res.returncode == 2 and len(lines) == 1, lines
+    assert "[[constraint]] #1" in lines[0] and "would pull" in lines[0], lines[0]
+    assert "outside it" in lines[0] and "bilateral = true" in lines[0]
+    assert not (tmp_path / "a" / "metrics.json").exists()
+    locked = constant_variant(
+        tmp_path, [("gravity = [", "locked_joints = { elbow = 7.0 }\ngravity = [")], "lock.toml"
+    )
+    res = cli(str(locked), "--out", str(tmp_path / "b"), "--quiet", "--duration", "1")
+    lines = stderr_lines(res.stderr)
+    assert res.returncode == 2 and len(lines) == 1, lines
+    assert "'elbow' is locked at 7" in lines[0] and "[-6.3, 6.3]" in lines[0], lines[0]

@@ -214,9 +214,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
         return 130
     if metrics["status"] != "ok":
-        raise RunFailed(
-            f"run {metrics['status']}: {metrics['reason']} (everything up to then is in {shown}/)"
-        )
+        from .simulation.outcome import COMPLETED
+
+        where = "the whole run" if metrics["status"] in COMPLETED else "everything up to then"
+        raise RunFailed(f"run {metrics['status']}: {metrics['reason']} ({where} is in {shown}/)")
     return 0
 
 

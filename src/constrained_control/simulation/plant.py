@@ -257,7 +257,7 @@ class PlantWork(NamedTuple):
     """The plant's work arrays (n joints, m rows).
 
     Attributes:
-        qdd: (n,) q̈. lam: (m,) λ [N]. total: (n,) τ + p(t).
+        qdd: (n,) q̈. lam: (m,) λ [N]. total: (n,) sat(τ) + p(t).
         drift: (m,) γ + 2ω_B J v + ω_B² Φ. L: (n, n) Cholesky factor of M.
         Yt: (m, n) (L⁻¹Jᵀ)ᵀ. D, LD: (m, m) the Delassus matrix and its factor.
         free, tmp: (n,) M⁻¹(τ − C q̇ − G) and scratch; rhs: (m,) scratch.
