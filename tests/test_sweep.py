@@ -20,6 +20,7 @@ import statistics
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ import constrained_control
 from constrained_control.cli import build_parser, main
 from constrained_control.errors import OutputError, OutputLocked, SpecError, SweepMismatch
 from constrained_control.outputs import load_run
+from constrained_control.simulation.outcome import COMPLETED
 from constrained_control.simulation.perturb import (
     Uncertainty,
     perturb_urdf,
@@ -732,4 +734,5 @@ def test_sigterm_and_sigkill_at_seeded_moments_lose_no_run_and_duplicate_none(
     assert sorted((r["run"], r["controller"]) for r in rows) == [(i, "mnif") for i in range(runs)]
     final = {(r["run"], r["controller"]): r for r in rows}
     assert all(final[key] == r for key, r in snapshots[-1].items())
-    assert all(r["status"] == "ok" for r in rows)
+    # every run reached its duration (1 s is short for the force loop: some end poor_tracking)
+    assert all(r["status"] in COMPLETED for r in rows), Counter(r["status"] for r in rows)

@@ -534,7 +534,9 @@ def build_sides(scenario: Scenario, reference: TaskReference) -> np.ndarray:
     pushes"; :func:`~constrained_control.simulation.outcome.contact_sides`): the unilateral
     rows of the spec's ``[[constraint]]`` tables (``bilateral``), their side from the start
     configuration as the spec gives it (``[initial]``, before projection) and the desired force
-    λd after its ramp.
+    λd after its ramp. A task-space path (``space = "task"``) starts at its inverse-kinematics
+    solution, on the surface, ``[initial]`` being only the posture it is sought near: there the
+    side is the desired force's.
 
     Raises:
         SpecError: A desired force that pulls on a unilateral row (``[[constraint]] #i``).
@@ -548,7 +550,10 @@ def build_sides(scenario: Scenario, reference: TaskReference) -> np.ndarray:
     bilateral = [c.bilateral for c in spec.constraint]
     if not unilateral_rows(cs, bilateral):
         return np.zeros(cs.m)
-    q_given = _initial_configuration(scenario.robot, spec, where)
+    if is_task_space(scenario):  # the start is planned on the surface, not given
+        q_given = np.asarray(scenario.q0, dtype=float)
+    else:
+        q_given = _initial_configuration(scenario.robot, spec, where)
     try:
         return contact_sides(cs, q_given, reference.force.value, bilateral)
     except PullingContact as exc:

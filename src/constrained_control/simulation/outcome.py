@@ -32,7 +32,8 @@ true``. Its multiplier λ is the force the surface exerts on the robot along ∇
 so the surface *pushes* the tool toward the side it is on. The side the tool starts on, s = ±1:
 
 1. the sign of h at the start configuration *as given* (``[initial]``, before it is projected
-   onto the surface), when |h| there exceeds :data:`SIDE_TOLERANCE`;
+   onto the surface), when |h| there exceeds :data:`SIDE_TOLERANCE` (a task-space path starts
+   at its inverse-kinematics solution, on the surface: step 2);
 2. otherwise (the start is on the surface) the sign of the row's desired force λd;
 3. otherwise (λd = 0 too) +1: the side ∇h points to — along a plane's normal, outside a sphere
    or a cylinder.
