@@ -201,7 +201,8 @@ def test_xarm_wrist_is_named_with_the_trade_off() -> None:
 def test_xarm_runs_stably_with_defaults_and_the_trade_off_holds() -> None:
     """The issue's "done when": the xArm7 spec, no gains given, runs stably at 1 kHz with a
     bounded error and no chattering (status poor_tracking: 0.071 rad is over the default
-    tolerance, as the warning foretells; locking joint7, the hint, makes it ok). The numbers the warning promises for each remedy hold: locking
+    tolerance, as the warning foretells; locking joint7, the hint, makes it ok). The numbers
+    the warning promises for each remedy hold: locking
     joint7 gives the layer it states (no warning then) and a smaller error; a 4× rate gives a
     4× thinner layer (ℓ ∝ Δt, up to the (2 − Δt β) factor). Measured: 0.071 rad, 0.009 N;
     locked: ε 32.6 against the promised 32.7, 0.011 rad; 4 kHz: ε 184 = 747/4.06."""

@@ -388,11 +388,14 @@ def simulate(
                 event = plant.contact_event
                 assert event is not None
                 force = getattr(getattr(controller, "reference", None), "force", None)
-                status, reason = "contact_lost", contact_reason(
-                    event,
-                    row_labels[event.row],
-                    None if force is None else float(force.sample(event.time)[event.row]),
-                    0.0 if force is None else float(force.ramp_time),
+                status, reason = (
+                    "contact_lost",
+                    contact_reason(
+                        event,
+                        row_labels[event.row],
+                        None if force is None else float(force.sample(event.time)[event.row]),
+                        0.0 if force is None else float(force.ramp_time),
+                    ),
                 )
                 break
             if progress is not None and k % 100 == 0:
