@@ -10,6 +10,8 @@ loop, the viewer and the metrics. This file is the whole definition:
 - the row's gradient ∇φ and its second derivative along the point's velocity, ∇²φ ṗ, written
   out below (f is quadratic: ∇f = A d, ∇²f = A = diag(2/aᵢ²), d = p − c; with g = ‖∇f‖:
   ∇g = A∇f/g, ∇φ = ∇f/g − f∇g/g², and d/dt of that along ṗ);
+- its third derivative ∇³φ[a, b] = D_a(∇²φ b) (optional: what a tool ``axis`` held along the
+  ellipsoid's normal needs for γ; without it the toolkit differences ``ellipsoid_rows``);
 - its spec keys (``center``, ``semi_axes``), how they are packed, and its drawing.
 
 Run it::
@@ -99,6 +101,71 @@ def ellipsoid_rows(prm, p, pdot, h, N, H):
     return True
 
 
+@njit(cache=True, error_model="numpy")
+def ellipsoid_third(prm, p, a, b, T):
+    """T[0] = ∇³φ[a, b] = D_a(∇²φ b) [1/m²]; prm = (c, a).
+
+    With F = ∇f, g = ‖F‖, G = ∇g = A F/g and D_x the derivative along x:
+    ∇²φ b = A b/g − F (G·b)/g² − (F·b) G/g² − f D_b G/g² + 2 f G (G·b)/g³, differentiated
+    term by term along a (D_a F = A a, D_a g = G·a, D_a G = A A a/g − A F (G·a)/g²).
+    """
+    f = -1.0
+    g2 = 0.0
+    for i in range(3):
+        di = p[i] - prm[i]
+        f += (di / prm[3 + i]) * (di / prm[3 + i])
+        Fi = 2.0 * di / (prm[3 + i] * prm[3 + i])
+        g2 += Fi * Fi
+    g = math.sqrt(g2)
+    if g < 1e-12:
+        return False
+    fa = fb = ga = gb = aAb = 0.0
+    for i in range(3):
+        Ai = 2.0 / (prm[3 + i] * prm[3 + i])
+        Fi = Ai * (p[i] - prm[i])
+        Gi = Ai * Fi / g
+        fa += Fi * a[i]
+        fb += Fi * b[i]
+        ga += Gi * a[i]
+        gb += Gi * b[i]
+        aAb += Ai * a[i] * b[i]
+    Gab = 0.0  # D_a (G·b) = (D_a G)·b
+    for i in range(3):
+        Ai = 2.0 / (prm[3 + i] * prm[3 + i])
+        Fi = Ai * (p[i] - prm[i])
+        Gab += (Ai * Ai * a[i] / g - Ai * Fi * ga / (g * g)) * b[i]
+    g3 = g * g * g
+    for i in range(3):
+        Ai = 2.0 / (prm[3 + i] * prm[3 + i])
+        Fi = Ai * (p[i] - prm[i])
+        Gi = Ai * Fi / g
+        Ga = Ai * Ai * a[i] / g - Ai * Fi * ga / (g * g)
+        Gb = Ai * Ai * b[i] / g - Ai * Fi * gb / (g * g)
+        DaGb = (
+            -Ai * Ai * b[i] * ga / (g * g)
+            - Ai * Ai * a[i] * gb / (g * g)
+            - Ai * Fi * Gab / (g * g)
+            + 2.0 * Ai * Fi * gb * ga / g3
+        )
+        T[0, i] = (
+            -Ai * b[i] * ga / (g * g)
+            - Ai * a[i] * gb / (g * g)
+            - Fi * Gab / (g * g)
+            + 2.0 * Fi * gb * ga / g3
+            - aAb * Gi / (g * g)
+            - fb * Ga / (g * g)
+            + 2.0 * fb * Gi * ga / g3
+            - fa * Gb / (g * g)
+            - f * DaGb / (g * g)
+            + 2.0 * f * Gb * ga / g3
+            + 2.0 * fa * Gi * gb / g3
+            + 2.0 * f * Ga * gb / g3
+            + 2.0 * f * Gi * Gab / g3
+            - 6.0 * f * Gi * gb * ga / (g3 * g)
+        )
+    return True
+
+
 def ellipsoid_params(keys: EllipsoidKeys) -> np.ndarray:
     """prm = (c, a)."""
     return np.array([*keys.center, *keys.semi_axes])
@@ -125,6 +192,7 @@ ELLIPSOID = register_surface(
     params=ellipsoid_params,
     draw=draw_ellipsoid,
     singular="the ellipsoid's centre",
+    third=ellipsoid_third,
 )
 
 

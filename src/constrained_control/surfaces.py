@@ -30,6 +30,27 @@ its number of rows, ``evaluate``, a pydantic model of its spec keys, a function 
 validated keys into ``prm``, and its drawing. The built-in kinds below are registered the same
 way; ``examples/custom_surface.py`` registers an ellipsoid from outside the package. The
 compiled closed loop dispatches over the registry (:mod:`constrained_control.compiled`).
+
+**Tool axis** (conventions §2): a constraint may also hold a frame axis along the inward normal
+−∇h of a one-row kind (two more rows, :func:`constrained_control.constraint.axis_rows`). Their
+Jacobian needs the Hessian ∇²h (three calls of ``evaluate`` with unit ṗ) and their γ the third
+derivative of h. A kind may register it as an optional compiled function::
+
+    third(prm, p, a, b, T) -> bool      # T[r] = ∇³h_r[a, b] = D_a(∇²h_r b)  (k, 3) [1/m²]
+
+(analytic for the sphere and the cylinder; a linear kind needs none: it is zero). A curved kind
+that registers none gets central differences of its own ``evaluate`` instead
+(:func:`difference_points`, :func:`difference_quotient`: H at p ± δ â with δ =
+:data:`THIRD_STEP`; measured on the example's ellipsoid against its analytic ``third``: a
+relative error ~1e-9, tests/test_surfaces.py).
+
+**Rows that depend on the frame's rotation** (``rotation=True``, the built-in ``orientation``):
+``evaluate`` then also gets the frame's rotation R (3, 3) and angular velocity ω (3,) [rad/s]
+and writes, besides h, N = ∂h/∂p and H = d/dt N, the gradient W = ∂h/∂θ with respect to a
+small world rotation θ of the frame (R → exp([θ]×) R) and its rate Hw = d/dt W, so that
+Φ̇ = N ṗ + W ω::
+
+    evaluate(prm, p, R, pdot, omega, h, N, W, H, Hw) -> bool
 """
 
 from __future__ import annotations
@@ -44,7 +65,7 @@ from typing import Annotated, Any, NamedTuple
 
 import numpy as np
 from numba import njit
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import InvalidConstraint
 
@@ -52,6 +73,9 @@ from .errors import InvalidConstraint
 NPRM = 16
 #: Most rows one surface may have (a point has three degrees of freedom).
 MAX_ROWS = 3
+#: Step [m] of the central differences standing in for a curved kind's third derivative when it
+#: registers none (see the module docstring).
+THIRD_STEP = 1e-6
 
 __all__ = [
     "MAX_ROWS",
@@ -59,8 +83,10 @@ __all__ = [
     "Circle",
     "Cylinder",
     "Line",
+    "Orientation",
     "Plane",
     "Point",
+    "PoseTerms",
     "Sphere",
     "Surface",
     "SurfaceDrawing",
@@ -87,6 +113,24 @@ class SurfaceTerms(NamedTuple):
     h: np.ndarray
     N: np.ndarray
     Hpdot: np.ndarray
+
+
+class PoseTerms(NamedTuple):
+    """A kind's rows at a frame pose (any kind; W and Homega are zero for point kinds).
+
+    Attributes:
+        h: The rows (k,) [m, or dimensionless for rotation rows].
+        N: ∂h/∂p (k, 3).
+        W: ∂h/∂θ (k, 3), θ a small world rotation of the frame.
+        Hpdot: d/dt N along (ṗ, ω) (k, 3).
+        Homega: d/dt W along (ṗ, ω) (k, 3).
+    """
+
+    h: np.ndarray
+    N: np.ndarray
+    W: np.ndarray
+    Hpdot: np.ndarray
+    Homega: np.ndarray
 
 
 class SurfaceDrawing(NamedTuple):
@@ -141,6 +185,15 @@ class SurfaceKind:
         index: Position in the registry (what the compiled loop dispatches on).
         source_digest: Hash of the source the kind's functions come from (keys the compiled
             loop's cache; see :mod:`constrained_control.compiled`).
+        rotation: True when the rows depend on the frame's rotation (``evaluate`` then takes
+            R and ω; see the module docstring).
+        third: The optional compiled ``third(prm, p, a, b, T) -> bool`` (None: zero for a
+            linear kind, central differences of ``evaluate`` otherwise).
+        row_count: ``row_count(keys) -> int`` when the number of rows depends on the keys
+            (``rows`` is then the most); None: always ``rows``.
+        check_start: ``check_start(surface, p, R) -> str | None``: why a start with the point
+            at p and the frame at rotation R is refused (e.g. more than 90° from the held
+            orientation), or None.
     """
 
     name: str
@@ -153,6 +206,10 @@ class SurfaceKind:
     singular: str = "a point where the surface has no normal"
     index: int = -1
     source_digest: str = ""
+    rotation: bool = False
+    third: Any = None
+    row_count: Callable[[Any], int] | None = None
+    check_start: Callable[..., str | None] | None = None
 
 
 _LOCK = threading.Lock()
@@ -187,20 +244,30 @@ def register_surface(
     singular: str = "a point where the surface has no normal",
     replace: bool = False,
     check: bool = True,
+    rotation: bool = False,
+    third: Any = None,
+    row_count: Callable[[Any], int] | None = None,
+    check_start: Callable[..., str | None] | None = None,
 ) -> SurfaceKind:
     """Register a surface kind; from then on every stage of the toolkit knows it.
 
     Args:
         name: The spec's ``surface = "<name>"`` (an identifier).
-        rows: Number of rows, 1 to 3.
+        rows: Number of rows, 1 to 3 (the most, with ``row_count``).
         evaluate: ``@numba.njit`` function ``evaluate(prm, p, pdot, h, N, H) -> bool`` writing
             h (signed distances [m]), N = ∇hᵀ (unit rows) and H = (∇²h ṗ)ᵀ (see the module
-            docstring).
+            docstring); with ``rotation=True``
+            ``evaluate(prm, p, R, pdot, omega, h, N, W, H, Hw) -> bool``.
         keys: Pydantic model (subclass of :class:`SurfaceKeys`) of the spec keys.
         params: Packs a validated ``keys`` instance into a ``(NPRM,)`` float array.
         draw: ``draw(surface, anchor, extent) -> list[SurfaceDrawing]`` for the viewer.
         linear: True when H is identically zero.
         singular: Name of the place where ``evaluate`` returns False (for error messages).
+        rotation: The rows depend on the frame's rotation (see the module docstring).
+        third: Optional ``@numba.njit`` ``third(prm, p, a, b, T) -> bool`` writing
+            T[r] = ∇³h_r[a, b] (what a tool axis on the kind needs; see the module docstring).
+        row_count: ``row_count(keys) -> int`` when the rows depend on the keys.
+        check_start: ``check_start(surface, p, R) -> str | None``, refusing a start.
         replace: Allow re-registering an existing name (it keeps its index); otherwise a
             duplicate name is refused — unless it is the same function from the same file
             (a module imported twice), which returns the registered kind unchanged.
@@ -225,20 +292,31 @@ def register_surface(
 
     # NUMBA_DISABLE_JIT=1 (the mutation check): njit returns the Python function itself.
     interpreted = bool(getattr(numba_config, "DISABLE_JIT", False))
-    if not (hasattr(evaluate, "py_func") or (interpreted and callable(evaluate))):
+    for what, fn in (("evaluate", evaluate), ("third", third)):
+        if fn is None and what == "third":
+            continue
+        if not (hasattr(fn, "py_func") or (interpreted and callable(fn))):
+            raise InvalidConstraint(
+                f"surface kind {name!r}: {what} must be a numba @njit function (it runs inside "
+                "the compiled control loop)"
+            )
+    if rotation and third is not None:
         raise InvalidConstraint(
-            f"surface kind {name!r}: evaluate must be a numba @njit function (it runs inside "
-            "the compiled control loop)"
+            f"surface kind {name!r}: a kind whose rows depend on the rotation takes no third "
+            "(no tool axis is held on it)"
         )
     import hashlib
 
     src = _function_source(evaluate)
+    if src is not None and third is not None:
+        more = _function_source(third)
+        src = None if more is None else src + more
     digest = hashlib.sha256((src or "").encode()).hexdigest() if src is not None else ""
     same = _BY_NAME.get(name)
     if same is not None and not replace and _same_definition(same, evaluate, rows, digest):
         return same  # the same file registering the same function again (see below)
     if check and not interpreted:
-        _check_compiles(name, evaluate)
+        _check_compiles(name, evaluate, rotation, third)
     with _LOCK:
         old = _BY_NAME.get(name)
         if old is not None and not replace and _same_definition(old, evaluate, rows, digest):
@@ -251,7 +329,20 @@ def register_surface(
             )
         index = old.index if old is not None else len(_REGISTRY)
         kind = SurfaceKind(
-            name, rows, evaluate, keys, params, draw, linear, singular, index, digest
+            name,
+            rows,
+            evaluate,
+            keys,
+            params,
+            draw,
+            linear,
+            singular,
+            index,
+            digest,
+            bool(rotation),
+            third,
+            row_count,
+            check_start,
         )
         if old is not None:
             _REGISTRY[index] = kind
@@ -269,27 +360,51 @@ def _same_definition(old: SurfaceKind, evaluate: Any, rows: int, digest: str) ->
     return bool(digest) and digest == old.source_digest and name == was and rows == old.rows
 
 
-def _check_compiles(name: str, evaluate: Any) -> None:
-    """Compile ``evaluate`` inside an allocation-free function, as the loop does."""
+def _check_compiles(name: str, evaluate: Any, rotation: bool = False, third: Any = None) -> None:
+    """Compile ``evaluate`` (and ``third``) inside an allocation-free function, as the loop
+    does."""
     from numba import types
     from numba.core.errors import NumbaError
 
     from .layout import KERNEL
 
-    @njit(**{k: v for k, v in KERNEL.items() if k != "cache"})
-    def probe(prm, p, pdot, h, N, H):
-        return evaluate(prm, p, pdot, h, N, H)
-
+    options = {k: v for k, v in KERNEL.items() if k != "cache"}
     vec, mat = types.float64[::1], types.float64[:, ::1]
-    try:
-        probe.compile((vec, vec, vec, vec, mat, mat))
-    except NumbaError as exc:
-        first = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
-        raise InvalidConstraint(
-            f"surface kind {name!r}: evaluate(prm, p, pdot, h, N, H) does not compile for the "
-            "control loop, which allocates no arrays (write it with scalars and the output "
-            f"arrays h, N, H; no np.array/np.zeros or array arithmetic): {first[:160]}"
-        ) from exc
+    probes: list[tuple[str, Any, tuple[Any, ...], str]] = []
+    if rotation:
+
+        @njit(**options)
+        def probe_pose(prm, p, R, pdot, omega, h, N, W, H, Hw):
+            return evaluate(prm, p, R, pdot, omega, h, N, W, H, Hw)
+
+        signature = (vec, vec, mat, vec, vec, vec, mat, mat, mat, mat)
+        probes.append(("evaluate(prm, p, R, pdot, omega, h, N, W, H, Hw)", probe_pose, signature,
+                       "h, N, W, H, Hw"))  # fmt: skip
+    else:
+
+        @njit(**options)
+        def probe(prm, p, pdot, h, N, H):
+            return evaluate(prm, p, pdot, h, N, H)
+
+        probes.append(("evaluate(prm, p, pdot, h, N, H)", probe, (vec,) * 4 + (mat, mat),
+                       "h, N, H"))  # fmt: skip
+    if third is not None:
+
+        @njit(**options)
+        def probe_third(prm, p, a, b, T):
+            return third(prm, p, a, b, T)
+
+        probes.append(("third(prm, p, a, b, T)", probe_third, (vec,) * 4 + (mat,), "T"))
+    for call, fn, signature, outputs in probes:
+        try:
+            fn.compile(signature)
+        except NumbaError as exc:
+            first = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
+            raise InvalidConstraint(
+                f"surface kind {name!r}: {call} does not compile for the control loop, which "
+                f"allocates no arrays (write it with scalars and the output arrays {outputs}; "
+                f"no np.array/np.zeros or array arithmetic): {first[:160]}"
+            ) from exc
 
 
 def registered_kinds() -> tuple[SurfaceKind, ...]:
@@ -342,6 +457,11 @@ class Surface:
     surface_kind: SurfaceKind
     values: SurfaceKeys
     prm: np.ndarray = field(repr=False)
+    n_rows: int = field(default=-1, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.n_rows < 0:
+            object.__setattr__(self, "n_rows", self.surface_kind.rows)
 
     @property
     def kind(self) -> str:
@@ -351,7 +471,12 @@ class Surface:
     @property
     def rows(self) -> int:
         """Rows this surface contributes to Φ."""
-        return self.surface_kind.rows
+        return self.n_rows
+
+    @property
+    def rotation(self) -> bool:
+        """Whether its rows depend on the frame's rotation (``orientation``)."""
+        return self.surface_kind.rotation
 
     @property
     def linear(self) -> bool:
@@ -378,10 +503,16 @@ class Surface:
         """h, ∇hᵀ and (∇²h ṗ)ᵀ at the point p [m] moving at ṗ [m/s] (zero when omitted).
 
         Raises:
-            InvalidConstraint: At a point where the rows have no gradient.
+            InvalidConstraint: At a point where the rows have no gradient, or for a kind whose
+                rows depend on the frame's rotation (use :meth:`evaluate_pose`).
         """
-        p_ = np.ascontiguousarray(p, dtype=float).reshape(3)
-        v_ = np.zeros(3) if pdot is None else np.ascontiguousarray(pdot, dtype=float).reshape(3)
+        if self.rotation:
+            raise InvalidConstraint(
+                f"the {self.kind}'s rows depend on the frame's rotation: evaluate them with "
+                "evaluate_pose(p, R, pdot, omega)"
+            )
+        p_ = _vec3(p)
+        v_ = np.zeros(3) if pdot is None else _vec3(pdot)
         h = np.zeros(MAX_ROWS)
         N = np.zeros((MAX_ROWS, 3))
         H = np.zeros((MAX_ROWS, 3))
@@ -390,9 +521,83 @@ class Surface:
         k = self.rows
         return SurfaceTerms(h[:k].copy(), N[:k].copy(), H[:k].copy())
 
+    def evaluate_pose(
+        self,
+        p: Sequence[float],
+        R: np.ndarray,
+        pdot: Sequence[float] | None = None,
+        omega: Sequence[float] | None = None,
+    ) -> PoseTerms:
+        """The rows at a frame pose: point p [m], rotation R (3, 3), moving at ṗ [m/s] and
+        ω [rad/s] (zero when omitted). Any kind: point kinds ignore R and ω (W = Hw = 0).
+
+        Raises:
+            InvalidConstraint: Where the rows have no gradient.
+        """
+        p_ = _vec3(p)
+        v_ = np.zeros(3) if pdot is None else _vec3(pdot)
+        w_ = np.zeros(3) if omega is None else _vec3(omega)
+        R_ = np.ascontiguousarray(R, dtype=float).reshape(3, 3)
+        h = np.zeros(MAX_ROWS)
+        N, W, H, Hw = (np.zeros((MAX_ROWS, 3)) for _ in range(4))
+        if self.rotation:
+            ok = self.surface_kind.evaluate(self.prm, p_, R_, v_, w_, h, N, W, H, Hw)
+        else:
+            ok = self.surface_kind.evaluate(self.prm, p_, v_, h, N, H)
+        if not ok:
+            raise singular_point_error(self.surface_kind)
+        k = self.rows
+        return PoseTerms(h[:k].copy(), N[:k].copy(), W[:k].copy(), H[:k].copy(), Hw[:k].copy())
+
+    def third(self, p: Sequence[float], a: Sequence[float], b: Sequence[float]) -> np.ndarray:
+        """The third derivative ∇³h_r[a, b] = D_a(∇²h_r b) (k, 3) of each row at p.
+
+        From the kind's registered ``third``; zero for a linear kind; otherwise the central
+        differences the compiled loop uses (:func:`difference_points`, step
+        :data:`THIRD_STEP`).
+
+        Raises:
+            InvalidConstraint: A kind whose rows depend on the rotation, or a point where the
+                rows have no gradient.
+        """
+        if self.rotation:
+            raise InvalidConstraint(f"the {self.kind}'s rows have no third derivative in p")
+        kind = self.surface_kind
+        p_, a_, b_ = _vec3(p), _vec3(a), _vec3(b)
+        T = np.zeros((MAX_ROWS, 3))
+        if kind.third is not None:
+            ok = kind.third(self.prm, p_, a_, b_, T)
+        elif kind.linear:
+            ok = True
+        else:
+            pp, pm, hs = np.zeros(3), np.zeros(3), np.zeros(MAX_ROWS)
+            Ns, Hp, Hm = (np.zeros((MAX_ROWS, 3)) for _ in range(3))
+            scale = difference_points(p_, a_, pp, pm)
+            ok = scale == 0.0 or (
+                kind.evaluate(self.prm, pp, b_, hs, Ns, Hp)
+                and kind.evaluate(self.prm, pm, b_, hs, Ns, Hm)
+            )
+            if scale != 0.0:
+                difference_quotient(Hp, Hm, scale, T)
+        if not ok:
+            raise singular_point_error(kind)
+        return T[: self.rows].copy()
+
+    def check_start(self, p: Sequence[float], R: np.ndarray) -> str | None:
+        """Why a start with the point at p and the frame at rotation R is refused, or None
+        (the kind's ``check_start``; None for kinds without one)."""
+        fn = self.surface_kind.check_start
+        if fn is None:
+            return None
+        return fn(self, _vec3(p), np.asarray(R, dtype=float).reshape(3, 3))
+
     def draw(self, anchor: np.ndarray, extent: float = 0.6) -> list[SurfaceDrawing]:
         """The kind's drawing of this surface near ``anchor`` (see :class:`SurfaceKind`)."""
         return self.surface_kind.draw(self, np.asarray(anchor, dtype=float), float(extent))
+
+
+def _vec3(x: Any) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float).reshape(3)
 
 
 #: Keys normalised to unit length when read as attributes.
@@ -429,14 +634,18 @@ def make_surface(kind: str | SurfaceKind, /, **keys: Any) -> Surface:
         msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
         got = err.get("input")
         shown = "" if isinstance(got, dict) else f" (got {str(got)[:60]})"
-        raise InvalidConstraint(f"{sk.name}: key {loc!r}: {msg}{shown}") from exc
+        where = f"key {loc!r}: " if loc else ""
+        raise InvalidConstraint(f"{sk.name}: {where}{msg}{shown}") from exc
     prm = np.zeros(NPRM)
     packed = np.asarray(sk.params(values), dtype=float).reshape(-1)
     if packed.size > NPRM or not np.all(np.isfinite(packed)):
         raise InvalidConstraint(f"{sk.name}: params must be at most {NPRM} finite floats")
     prm[: packed.size] = packed
     prm.flags.writeable = False
-    return Surface(sk, values, prm)
+    rows = sk.rows if sk.row_count is None else int(sk.row_count(values))
+    if not 1 <= rows <= sk.rows:
+        raise InvalidConstraint(f"{sk.name}: row_count gave {rows} rows, not 1 to {sk.rows}")
+    return Surface(sk, values, prm, rows)
 
 
 def _is_vector(v: Any) -> bool:
@@ -500,6 +709,49 @@ def polyline(points: np.ndarray, color: int, width: float = 3.0, loop: bool = Fa
 
 
 SURFACE_COLOR = 0x3C8DDB
+
+
+# ----------------------------------------------------------- compiled helpers of every kind
+@njit(cache=True, inline="always", error_model="numpy")
+def cross3(a0, a1, a2, b0, b1, b2):
+    """a × b of two vectors given by their components."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def difference_points(p, a, pp, pm):
+    """p ± δ â into pp, pm (δ = THIRD_STEP, â = a/|a|); returns |a| (0: a = 0).
+
+    With :func:`difference_quotient`, the central difference that stands in for ∇³h[a, b]
+    of a curved kind that registers no ``third``: D_a(∇²h b) ≈ |a| (H(p + δâ; b) −
+    H(p − δâ; b)) / (2δ), H(p; b) = ∇²h(p) b from the kind's ``evaluate``.
+    """
+    s = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    if s == 0.0:
+        return 0.0
+    for i in range(3):
+        step = THIRD_STEP * a[i] / s
+        pp[i] = p[i] + step
+        pm[i] = p[i] - step
+    return s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def difference_quotient(Hp, Hm, scale, T):
+    """T = scale (Hp − Hm) / (2δ), every row (see :func:`difference_points`)."""
+    c = scale / (2.0 * THIRD_STEP)
+    for r in range(Hp.shape[0]):
+        for i in range(3):
+            T[r, i] = c * (Hp[r, i] - Hm[r, i])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def zero_third(T):
+    """T = 0: the third derivative of a linear kind."""
+    for r in range(T.shape[0]):
+        for i in range(3):
+            T[r, i] = 0.0
+    return True
 
 
 # =============================================================== the built-in surface kinds
@@ -568,6 +820,24 @@ def sphere_rows(prm, p, pdot, h, N, H):
     return True
 
 
+@njit(cache=True, error_model="numpy")
+def sphere_third(prm, p, a, b, T):
+    """∇³h[a, b] = −(P a (u·b) + P b (u·a) + u (a·P b))/ρ² with P = I − u uᵀ [1/m²]."""
+    d0, d1, d2 = p[0] - prm[0], p[1] - prm[1], p[2] - prm[2]
+    rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if rho < 1e-9:
+        return False
+    u0, u1, u2 = d0 / rho, d1 / rho, d2 / rho
+    ua = u0 * a[0] + u1 * a[1] + u2 * a[2]
+    ub = u0 * b[0] + u1 * b[1] + u2 * b[2]
+    aPb = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] - ua * ub
+    k = 1.0 / (rho * rho)
+    T[0, 0] = -k * ((a[0] - u0 * ua) * ub + (b[0] - u0 * ub) * ua + u0 * aPb)
+    T[0, 1] = -k * ((a[1] - u1 * ua) * ub + (b[1] - u1 * ub) * ua + u1 * aPb)
+    T[0, 2] = -k * ((a[2] - u2 * ua) * ub + (b[2] - u2 * ub) * ua + u2 * aPb)
+    return True
+
+
 def _sphere_params(k: SphereKeys) -> np.ndarray:
     return np.array([*k.center, k.radius])
 
@@ -628,6 +898,26 @@ def cylinder_rows(prm, p, pdot, h, N, H):
     h[0] = rho - prm[6]
     N[0, 0], N[0, 1], N[0, 2] = u0, u1, u2
     H[0, 0], H[0, 1], H[0, 2] = h0, h1, h2
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def cylinder_third(prm, p, a, b, T):
+    """∇³h[a, b] = −(Q a (u·b) + Q b (u·a) + u (a·Q b))/ρ² with Q = I − ĉĉᵀ − u uᵀ
+    (ĉ the cylinder's axis, u the radial unit vector) [1/m²]."""
+    ok, _, rho, u0, u1, u2, _, _, _ = _radial(prm, p, a)
+    if not ok:
+        return False
+    c0, c1, c2 = prm[3], prm[4], prm[5]
+    ca = c0 * a[0] + c1 * a[1] + c2 * a[2]
+    cb = c0 * b[0] + c1 * b[1] + c2 * b[2]
+    ua = u0 * a[0] + u1 * a[1] + u2 * a[2]
+    ub = u0 * b[0] + u1 * b[1] + u2 * b[2]
+    aQb = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] - ca * cb - ua * ub
+    k = 1.0 / (rho * rho)
+    T[0, 0] = -k * ((a[0] - c0 * ca - u0 * ua) * ub + (b[0] - c0 * cb - u0 * ub) * ua + u0 * aQb)
+    T[0, 1] = -k * ((a[1] - c1 * ca - u1 * ua) * ub + (b[1] - c1 * cb - u1 * ub) * ua + u1 * aQb)
+    T[0, 2] = -k * ((a[2] - c2 * ca - u2 * ua) * ub + (b[2] - c2 * cb - u2 * ub) * ua + u2 * aQb)
     return True
 
 
@@ -763,6 +1053,172 @@ def _draw_point(s: Surface, anchor: np.ndarray, extent: float) -> list[SurfaceDr
     return [SurfaceDrawing(g.Sphere(0.015), mat, homogeneous(np.eye(3), s.point), s.point[None])]
 
 
+# orientation (rows of the frame's rotation) ---------------------------------------------------
+class OrientationKeys(SurfaceKeys):
+    """``surface = "orientation"``: a frame ``axis`` (frame axes) held along a world
+    ``direction`` (2 rows), or with ``full = true`` the frame's whole rotation ``rpy`` = [roll,
+    pitch, yaw] [rad] (world, URDF convention R = Rz(yaw) Ry(pitch) Rx(roll); 3 rows)."""
+
+    direction: Vec3 | None = None
+    axis: Vec3 | None = None
+    full: bool = False
+    rpy: Vec3 | None = None
+
+    @field_validator("direction", "axis")
+    @classmethod
+    def _d(cls, v: list[float] | None, info: Any) -> list[float] | None:
+        return v if v is None else _nonzero(v, str(info.field_name))
+
+    @model_validator(mode="after")
+    def _one_form(self) -> OrientationKeys:
+        if self.full:
+            if self.direction is not None or self.axis is not None:
+                raise ValueError(
+                    "full = true holds the whole rotation, given by rpy; drop direction and axis"
+                )
+            if self.rpy is None:
+                raise ValueError(
+                    "full = true needs rpy = [roll, pitch, yaw] [rad], the frame's rotation to "
+                    "hold (world axes, URDF convention)"
+                )
+        else:
+            if self.rpy is not None:
+                raise ValueError("rpy is the rotation held with full = true; add full = true")
+            if self.direction is None or self.axis is None:
+                raise ValueError(
+                    "an orientation needs axis (a frame axis) and direction (the world direction "
+                    "to hold it along), or full = true with rpy"
+                )
+        return self
+
+
+def rotation_from_rpy(rpy: Sequence[float]) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (3, 3) of rpy = [roll, pitch, yaw] [rad] (URDF)."""
+    r, p, y = (float(x) for x in rpy)
+    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y),
+                              math.sin(y))  # fmt: skip
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def axis_complement(axis: np.ndarray) -> np.ndarray:
+    """(c1, c2) (2, 3) = (b2, −b1) for a unit frame axis a, with (a, b1, b2) right-handed and
+    orthonormal (b1, b2 from :func:`orthonormal_complement`): the rows u·(R c_i) of an axis
+    held along u then have the gradients R b1, R b2 at alignment (conventions §2)."""
+    b1, b2 = orthonormal_complement(np.asarray(axis, dtype=float))
+    return np.vstack([b2, -b1])
+
+
+def _orientation_params(k: OrientationKeys) -> np.ndarray:
+    if k.full:
+        assert k.rpy is not None
+        return np.concatenate([[1.0], rotation_from_rpy(k.rpy).reshape(-1)])
+    d = np.asarray(k.direction, float)
+    a = np.asarray(k.axis, float)
+    C = axis_complement(a / np.linalg.norm(a))
+    return np.concatenate([[0.0], d / np.linalg.norm(d), C.reshape(-1)])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _alignment(d0, d1, d2, s0, s1, s2, w0, w1, w2):
+    """(d·s, s × d, (ω × s) × d): a fixed world direction d against a frame vector s moving
+    with ω. Its gradient with respect to a world rotation θ of the frame is s × d, and
+    d/dt (s × d) = (ω × s) × d."""
+    x0, x1, x2 = cross3(s0, s1, s2, d0, d1, d2)
+    o0, o1, o2 = cross3(w0, w1, w2, s0, s1, s2)
+    y0, y1, y2 = cross3(o0, o1, o2, d0, d1, d2)
+    return d0 * s0 + d1 * s1 + d2 * s2, x0, x1, x2, y0, y1, y2
+
+
+@njit(cache=True, error_model="numpy")
+def orientation_rows(prm, p, R, pdot, omega, h, N, W, H, Hw):
+    """Rows of the frame's rotation R (dimensionless); prm = (0, d, c1, c2) or (1, R_d).
+
+    Axis form: h_i = d·(R c_i), i = 1, 2 (c1 = b2, c2 = −b1 in the frame's axes; zero exactly
+    when R a = ±d). Full form: h = vee of the skew part of E = R_dᵀ R, h_i = ½ (d_k·r_j −
+    d_j·r_k) with (i, j, k) cyclic, r_j and d_j the columns of R and R_d (|h| = sin of the
+    rotation angle of E). N = H = 0; W and Hw from :func:`_alignment`.
+    """
+    for r in range(3):
+        for i in range(3):
+            N[r, i] = 0.0
+            H[r, i] = 0.0
+    w0, w1, w2 = omega[0], omega[1], omega[2]
+    if prm[0] == 0.0:
+        for r in range(2):
+            b = 4 + 3 * r
+            s0 = R[0, 0] * prm[b] + R[0, 1] * prm[b + 1] + R[0, 2] * prm[b + 2]
+            s1 = R[1, 0] * prm[b] + R[1, 1] * prm[b + 1] + R[1, 2] * prm[b + 2]
+            s2 = R[2, 0] * prm[b] + R[2, 1] * prm[b + 1] + R[2, 2] * prm[b + 2]
+            v, x0, x1, x2, y0, y1, y2 = _alignment(prm[1], prm[2], prm[3], s0, s1, s2, w0, w1, w2)
+            h[r] = v
+            W[r, 0], W[r, 1], W[r, 2] = x0, x1, x2
+            Hw[r, 0], Hw[r, 1], Hw[r, 2] = y0, y1, y2
+        return True
+    for r in range(3):
+        j = (r + 1) % 3
+        k = (r + 2) % 3
+        # d_k · r_j − d_j · r_k (R_d row-major in prm[1:10]: R_d[i, c] = prm[1 + 3 i + c])
+        v, x0, x1, x2, y0, y1, y2 = _alignment(
+            prm[1 + k], prm[4 + k], prm[7 + k], R[0, j], R[1, j], R[2, j], w0, w1, w2
+        )
+        u, e0, e1, e2, f0, f1, f2 = _alignment(
+            prm[1 + j], prm[4 + j], prm[7 + j], R[0, k], R[1, k], R[2, k], w0, w1, w2
+        )
+        h[r] = 0.5 * (v - u)
+        W[r, 0], W[r, 1], W[r, 2] = 0.5 * (x0 - e0), 0.5 * (x1 - e1), 0.5 * (x2 - e2)
+        Hw[r, 0], Hw[r, 1], Hw[r, 2] = 0.5 * (y0 - f0), 0.5 * (y1 - f1), 0.5 * (y2 - f2)
+    return True
+
+
+def _orientation_rows_count(k: OrientationKeys) -> int:
+    return 3 if k.full else 2
+
+
+def _orientation_start(s: Surface, p: np.ndarray, R: np.ndarray) -> str | None:
+    """Refuse a start more than 90° from the held orientation (the rows' gradient vanishes
+    there and their other zero, the opposite orientation, lies beyond)."""
+    if s.full:
+        Rd = rotation_from_rpy(s.rpy)
+        c = (float(np.trace(Rd.T @ R)) - 1.0) / 2.0
+        if c > 0.0:
+            return None
+        angle = math.degrees(math.acos(max(-1.0, min(1.0, c))))
+        return (
+            f"at the start the frame is rotated by {angle:.0f} degrees from the orientation "
+            "rpy held (full = true holds it within 90 degrees); start nearer to it ([initial])"
+        )
+    a = R @ s.axis
+    c = float(a @ s.direction)
+    if c > 0.0:
+        return None
+    angle = math.degrees(math.acos(max(-1.0, min(1.0, c))))
+    return (
+        f"at the start the frame axis {np.round(s.axis, 3).tolist()} is {angle:.0f} degrees from "
+        f"the direction {np.round(s.direction, 3).tolist()} (held only within 90 degrees); "
+        "start with the axis nearer to it ([initial])"
+    )
+
+
+def _draw_orientation(s: Surface, anchor: np.ndarray, extent: float) -> list[SurfaceDrawing]:
+    """The held direction (or the held frame's three axes) as lines from the anchor."""
+    length = extent / 4
+    if s.full:
+        Rd = rotation_from_rpy(s.rpy)
+        out = []
+        for j, color in enumerate((0xD62728, 0x2CA02C, 0x1F77B4)):
+            pts = anchor + np.outer(np.linspace(0.0, length, 2), Rd[:, j])
+            out.append(SurfaceDrawing(polyline(pts, color, 3.0), None, np.eye(4), anchor[None]))
+        return out
+    pts = anchor + np.outer(np.linspace(0.0, length, 2), s.direction)
+    return [SurfaceDrawing(polyline(pts, SURFACE_COLOR, 4.0), None, np.eye(4), anchor[None])]
+
+
 register_surface(
     "plane",
     rows=1,
@@ -782,6 +1238,7 @@ register_surface(
     draw=_draw_sphere,
     singular="the sphere's centre",
     check=False,
+    third=sphere_third,
 )
 register_surface(
     "cylinder",
@@ -792,6 +1249,7 @@ register_surface(
     draw=_draw_cylinder,
     singular="the cylinder's axis",
     check=False,
+    third=cylinder_third,
 )
 register_surface(
     "circle",
@@ -822,6 +1280,18 @@ register_surface(
     draw=_draw_point,
     linear=True,
     check=False,
+)
+register_surface(
+    "orientation",
+    rows=3,
+    evaluate=orientation_rows,
+    keys=OrientationKeys,
+    params=_orientation_params,
+    draw=_draw_orientation,
+    check=False,
+    rotation=True,
+    row_count=_orientation_rows_count,
+    check_start=_orientation_start,
 )
 
 
@@ -857,6 +1327,19 @@ def Line(point: Sequence[float], direction: Sequence[float]) -> Surface:
 def Point(point: Sequence[float]) -> Surface:
     """The fixed point ``point``: three rows p − p0 in world axes [m]."""
     return make_surface("point", point=point)
+
+
+def Orientation(
+    axis: Sequence[float] | None = None,
+    direction: Sequence[float] | None = None,
+    *,
+    rpy: Sequence[float] | None = None,
+) -> Surface:
+    """The frame's rotation held: its ``axis`` (frame axes) along the world ``direction``
+    (2 rows), or, with ``rpy`` = [roll, pitch, yaw] [rad], the whole rotation (3 rows)."""
+    if rpy is not None:
+        return make_surface("orientation", full=True, rpy=rpy)
+    return make_surface("orientation", axis=axis, direction=direction)
 
 
 def line_normals(surface: Surface) -> np.ndarray:
