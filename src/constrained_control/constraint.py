@@ -25,6 +25,35 @@ with N = ∇hᵀ, H = (∇²h ṗ)ᵀ from the surface, :math:`J_p` the point's 
     \dot J_p = \dot J_v - [\omega\times r]_\times J_\omega - [r]_\times \dot J_\omega, \qquad
     a_0 = a_v + \alpha\times r + \omega\times(\omega\times r).
 
+**Rows of the frame's rotation** (conventions §2). A constraint with a tool ``axis`` a (a unit
+vector in the frame's axes) on a one-row kind adds two rows holding the world axis R a along
+the inward normal u = −n, n = ∇h(p): with (a, b1, b2) right-handed and orthonormal and
+s_i = R c_i, (c1, c2) = (b2, −b1),
+
+.. math::
+
+    \Phi_i = u\cdot s_i = -n\cdot s_i, \qquad
+    N_i = \partial\Phi_i/\partial p = -(\nabla^2 h\, s_i)^\top, \qquad
+    W_i = \partial\Phi_i/\partial\theta = (n\times s_i)^\top,
+
+(θ a small world rotation of the frame), i.e. the components along the tool's b1, b2 of
+u × R a: zero exactly when R a = ±u, of norm sin ϑ with ϑ the angle between R a and u (the
+length of the axis's component orthogonal to the normal). At alignment W_i = R b_i: λ_i is
+the torque [N m] the surface exerts on the tool about its axis b_i. Rows whose value depends on
+the rotation (these and the ``orientation`` kind's) enter J, J̇ and γ through
+
+.. math::
+
+    J = N J_p + W J_\omega, \quad
+    \dot J = N \dot J_p + H J_p + W \dot J_\omega + H_w J_\omega, \quad
+    \gamma = N a_0 + H \dot p + W \alpha + H_w \omega,
+
+with :math:`H = \dot N`, :math:`H_w = \dot W` along (ṗ, ω) and α the angular acceleration at
+q̈ = 0; for the axis rows :math:`H_i = -(\nabla^3 h[\dot p, s_i] + \nabla^2 h(\omega\times
+s_i))^\top` and :math:`H_{w,i} = (\dot n\times s_i + n\times(\omega\times s_i))^\top`,
+ṅ = ∇²h ṗ (:func:`axis_rows`; ∇²h from three evaluations of the kind with unit ṗ, ∇³h from
+the kind's ``third`` or central differences, :mod:`constrained_control.surfaces`).
+
 The compiled functions here are the only implementation; :class:`ConstraintSet` calls them
 through the compiled loop (:mod:`constrained_control.compiled`), and so do the reduced model,
 the controller and the truth plant.
@@ -55,8 +84,10 @@ from .surfaces import (
     Sphere,
     Surface,
     SurfaceTerms,
+    axis_complement,
     singular_point_error,
 )
+from .surfaces import cross3 as _cross
 
 __all__ = [
     "Circle",
@@ -85,6 +116,11 @@ MODE_TERMS = 2  #: Φ, J, J̇ and γ = J̇ v (frame Jacobians and their time var
 MODE_DRIFT = 3  #: γ only, at any velocity (frame velocity and acceleration at q̈ = 0)
 MODE_DYNAMICS = 4  #: Φ, J and γ from the joint-level kinematics of the truth plant
 
+#: What a constraint's rows depend on (``ConstraintModelArrays.rotating``).
+ROWS_POINT = 0  #: the point only (a surface kind)
+ROWS_AXIS = 1  #: a one-row kind and the two rows of its tool axis (point and rotation)
+ROWS_FRAME = 2  #: a kind whose rows depend on the frame's rotation (``orientation``)
+
 
 # ------------------------------------------------------------------------------ layouts
 class ConstraintModelArrays(NamedTuple):
@@ -98,6 +134,9 @@ class ConstraintModelArrays(NamedTuple):
         prm: (k, NPRM) the surfaces' parameters.
         offset: (k, 3) [m] the constrained point in the frame's own axes.
         local_point: (k, 3) [m] the constrained point in its parent joint's frame.
+        rotating: (k,) ROWS_POINT, ROWS_AXIS or ROWS_FRAME.
+        axis_vectors: (k, 6) c1, c2 of the tool axis in the frame's axes (ROWS_AXIS).
+        local_rotation: (k, 9) the frame's rotation in its parent joint's frame (row-major).
     """
 
     kinds: np.ndarray
@@ -107,6 +146,9 @@ class ConstraintModelArrays(NamedTuple):
     prm: np.ndarray
     offset: np.ndarray
     local_point: np.ndarray
+    rotating: np.ndarray
+    axis_vectors: np.ndarray
+    local_rotation: np.ndarray
 
 
 class ConstraintWork(NamedTuple):
@@ -123,6 +165,14 @@ class ConstraintWork(NamedTuple):
         p, pdot, acc: (3,) the current point, its velocity and classical acceleration.
         Jp, dJp: (3, n) the current point's Jacobian and its time derivative.
         scratch: (8,) more scratch; ``scratch[7]`` holds the failing constraint's index.
+        R: (3, 3) the current frame's rotation (rows that depend on it).
+        omega, alpha: (3,) its angular velocity [rad/s] and acceleration at q̈ = 0 [rad/s²].
+        Jw, dJw: (3, n) its angular Jacobian J_ω and J̇_ω.
+        W, Hw: (3, 3) one constraint's ∂h/∂θ and its rate (scratch).
+        hess: (3, 3) the Hessian ∇²h of a tool axis's surface row.
+        third: (2, 3) ∇³h[ṗ, s_i] of a tool axis.
+        tool: (2, 3) s_i = R c_i of a tool axis (world axes).
+        unit, hx, Nx, Hx, T3, pp, pm, Hp, Hm: scratch of the Hessian and third-derivative calls.
     """
 
     phi: np.ndarray
@@ -140,6 +190,25 @@ class ConstraintWork(NamedTuple):
     Jp: np.ndarray
     dJp: np.ndarray
     scratch: np.ndarray
+    R: np.ndarray
+    omega: np.ndarray
+    alpha: np.ndarray
+    Jw: np.ndarray
+    dJw: np.ndarray
+    W: np.ndarray
+    Hw: np.ndarray
+    hess: np.ndarray
+    third: np.ndarray
+    tool: np.ndarray
+    unit: np.ndarray
+    hx: np.ndarray
+    Nx: np.ndarray
+    Hx: np.ndarray
+    T3: np.ndarray
+    pp: np.ndarray
+    pm: np.ndarray
+    Hp: np.ndarray
+    Hm: np.ndarray
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -156,7 +225,22 @@ def constraint_model(ci, cf, oi, of, k, m, n):
     prm, of = take2(cf, of, k, NPRM)
     offset, of = take2(cf, of, k, 3)
     local_point, of = take2(cf, of, k, 3)
-    return ConstraintModelArrays(kinds, rows, start, support, prm, offset, local_point), oi, of
+    rotating, oi = take(ci, oi, k)
+    axis_vectors, of = take2(cf, of, k, 6)
+    local_rotation, of = take2(cf, of, k, 9)
+    cm = ConstraintModelArrays(
+        kinds,
+        rows,
+        start,
+        support,
+        prm,
+        offset,
+        local_point,
+        rotating,
+        axis_vectors,
+        local_rotation,
+    )
+    return cm, oi, of
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -181,9 +265,29 @@ def constraint_work(w, ow, k, m, n):
     Jp, ow = take2(w, ow, 3, n)
     dJp, ow = take2(w, ow, 3, n)
     scratch, ow = take(w, ow, 8)
+    R, ow = take2(w, ow, 3, 3)
+    omega, ow = take(w, ow, 3)
+    alpha, ow = take(w, ow, 3)
+    Jw, ow = take2(w, ow, 3, n)
+    dJw, ow = take2(w, ow, 3, n)
+    W, ow = take2(w, ow, MAX_ROWS, 3)
+    Hw, ow = take2(w, ow, MAX_ROWS, 3)
+    hess, ow = take2(w, ow, 3, 3)
+    third, ow = take2(w, ow, 2, 3)
+    tool, ow = take2(w, ow, 2, 3)
+    unit, ow = take(w, ow, 3)
+    hx, ow = take(w, ow, MAX_ROWS)
+    Nx, ow = take2(w, ow, MAX_ROWS, 3)
+    Hx, ow = take2(w, ow, MAX_ROWS, 3)
+    T3, ow = take2(w, ow, MAX_ROWS, 3)
+    pp, ow = take(w, ow, 3)
+    pm, ow = take(w, ow, 3)
+    Hp, ow = take2(w, ow, MAX_ROWS, 3)
+    Hm, ow = take2(w, ow, MAX_ROWS, 3)
     work = ConstraintWork(
-        phi, J, Jdot, gamma, normals, points, h, N, H, p, pdot, acc, Jp, dJp, scratch
-    )
+        phi, J, Jdot, gamma, normals, points, h, N, H, p, pdot, acc, Jp, dJp, scratch,
+        R, omega, alpha, Jw, dJw, W, Hw, hess, third, tool, unit, hx, Nx, Hx, T3, pp, pm, Hp, Hm,
+    )  # fmt: skip
     return work, ow
 
 
@@ -197,11 +301,6 @@ def _constraint_set_layout(ci, cf, w):
 
 
 # ------------------------------------------------------------------- compiled kinematics
-@njit(cache=True, inline="always", error_model="numpy")
-def _cross(a0, a1, a2, b0, b1, b2):
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
 @njit(cache=True, inline="always", error_model="numpy")
 def frame_point(mode, c, v, H4, J6, dJ6, A6, V6, offset, cw):
     r"""Kinematics of constraint c's point from its frame's (LOCAL_WORLD_ALIGNED) kinematics.
@@ -334,15 +433,129 @@ def joint_point(c, v, oMi_p, oMi_R, v6, a6, g, Jw, support, local_point, cw):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def write_rows(mode, c, v, cm, cw):
-    """Constraint c's rows of Φ, J, J̇, γ and the normals from the surface terms in cw.
+def frame_rotation(mode, c, v, H4, J6, dJ6, A6, V6, cw):
+    """The rotation of constraint c's frame from its LOCAL_WORLD_ALIGNED kinematics (inputs as
+    :func:`frame_point`), for rows that depend on it.
 
-    J = N J_p; J̇ = N J̇_p + H J_p (MODE_TERMS, with γ = J̇ v); γ = N a0 + H ṗ (MODE_DRIFT,
-    MODE_DYNAMICS). MODE_DRIFT writes only γ.
+    Writes ``cw.R`` and, by mode: ``cw.Jw`` = J_ω (MODE_JACOBIAN, MODE_TERMS), ``cw.omega`` =
+    J_ω v and ``cw.dJw`` = J̇_ω (MODE_TERMS), ``cw.omega`` and ``cw.alpha`` (the angular
+    velocity and acceleration at q̈ = 0, MODE_DRIFT); ω and α are zero otherwise.
+    """
+    b4 = 4 * c
+    for i in range(3):
+        for j in range(3):
+            cw.R[i, j] = H4[b4 + i, j]
+        cw.omega[i] = 0.0
+        cw.alpha[i] = 0.0
+    if mode == MODE_PHI:
+        return
+    b6 = 6 * c
+    if mode == MODE_DRIFT:
+        for i in range(3):
+            cw.omega[i] = V6[b6 + 3 + i]
+            cw.alpha[i] = A6[b6 + 3 + i]
+        return
+    n = cw.Jw.shape[1]
+    for i in range(3):
+        for j in range(n):
+            cw.Jw[i, j] = J6[b6 + 3 + i, j]
+    if mode == MODE_JACOBIAN:
+        return
+    for i in range(3):
+        acc = 0.0
+        for j in range(n):
+            acc += J6[b6 + 3 + i, j] * v[j]
+            cw.dJw[i, j] = dJ6[b6 + 3 + i, j]
+        cw.omega[i] = acc
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def joint_rotation(c, oMi_R, v6, a6, Jw, support, local_rotation, cw):
+    r"""The rotation of constraint c's frame from its parent joint's kinematics (truth plant;
+    inputs as :func:`joint_point`): :math:`R = R_i R_{if}`, ω = R_i ω_i, α = R_i α_i (the
+    angular parts of ``v6``, ``a6``: gravity does not enter them) and
+    J_ω = (angular rows of ``Jw``) diag(support). Writes ``cw.R``, ``cw.omega``, ``cw.alpha``,
+    ``cw.Jw``.
+    """
+    b3 = 3 * c
+    b6 = 6 * c
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += oMi_R[b3 + i, m] * local_rotation[3 * m + j]
+            cw.R[i, j] = acc
+        w = 0.0
+        a = 0.0
+        for m in range(3):
+            w += oMi_R[b3 + i, m] * v6[b6 + 3 + m]
+            a += oMi_R[b3 + i, m] * a6[b6 + 3 + m]
+        cw.omega[i] = w
+        cw.alpha[i] = a
+    n = Jw.shape[1]
+    for j in range(n):
+        on = support[j] != 0
+        for i in range(3):
+            cw.Jw[i, j] = Jw[3 + i, j] if on else 0.0
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def tool_vectors(c, cm, cw):
+    """s_i = R c_i (2, 3) of constraint c's tool axis, world axes, into ``cw.tool``."""
+    for r in range(2):
+        b = 3 * r
+        for i in range(3):
+            cw.tool[r, i] = (
+                cw.R[i, 0] * cm.axis_vectors[c, b]
+                + cw.R[i, 1] * cm.axis_vectors[c, b + 1]
+                + cw.R[i, 2] * cm.axis_vectors[c, b + 2]
+            )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def axis_rows(cw):
+    """The two rows of a tool axis (rows 1 and 2 of cw.h, N, W, H, Hw; see the module text).
+
+    Reads the surface row's unit normal n = ``cw.N[0]`` and ṅ = ∇²h ṗ = ``cw.H[0]``, the
+    Hessian ``cw.hess``, the third derivatives ``cw.third`` (∇³h[ṗ, s_i]), ``cw.tool`` (s_i)
+    and ``cw.omega``: Φ_i = −n·s_i, N_i = −∇²h s_i, W_i = n × s_i,
+    H_i = −(∇³h[ṗ, s_i] + ∇²h (ω × s_i)), Hw_i = ṅ × s_i + n × (ω × s_i). Row 0 gets
+    W = Hw = 0.
+    """
+    n0, n1, n2 = cw.N[0, 0], cw.N[0, 1], cw.N[0, 2]
+    m0, m1, m2 = cw.H[0, 0], cw.H[0, 1], cw.H[0, 2]
+    w0, w1, w2 = cw.omega[0], cw.omega[1], cw.omega[2]
+    for i in range(3):
+        cw.W[0, i] = 0.0
+        cw.Hw[0, i] = 0.0
+    hs = cw.hess
+    for r in range(2):
+        row = 1 + r
+        s0, s1, s2 = cw.tool[r, 0], cw.tool[r, 1], cw.tool[r, 2]
+        cw.h[row] = -(n0 * s0 + n1 * s1 + n2 * s2)
+        x0, x1, x2 = _cross(n0, n1, n2, s0, s1, s2)
+        cw.W[row, 0], cw.W[row, 1], cw.W[row, 2] = x0, x1, x2
+        o0, o1, o2 = _cross(w0, w1, w2, s0, s1, s2)  # ṡ = ω × s
+        for i in range(3):
+            cw.N[row, i] = -(hs[i, 0] * s0 + hs[i, 1] * s1 + hs[i, 2] * s2)
+            cw.H[row, i] = -(cw.third[r, i] + hs[i, 0] * o0 + hs[i, 1] * o1 + hs[i, 2] * o2)
+        y0, y1, y2 = _cross(m0, m1, m2, s0, s1, s2)
+        z0, z1, z2 = _cross(n0, n1, n2, o0, o1, o2)
+        cw.Hw[row, 0], cw.Hw[row, 1], cw.Hw[row, 2] = y0 + z0, y1 + z1, y2 + z2
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def write_rows(mode, c, v, cm, cw):
+    """Constraint c's rows of Φ, J, J̇, γ and the normals from the row terms in cw.
+
+    J = N J_p (+ W J_ω); J̇ = N J̇_p + H J_p (+ W J̇_ω + Hw J_ω) (MODE_TERMS, with γ = J̇ v);
+    γ = N a0 + H ṗ (+ W α + Hw ω) (MODE_DRIFT, MODE_DYNAMICS); the terms in brackets for rows
+    that depend on the frame's rotation. MODE_DRIFT writes only γ.
     """
     r0 = cm.start[c]
     k = cm.rows[c]
     n = cw.J.shape[1]
+    turn = cm.rotating[c] != ROWS_POINT
     for i in range(3):
         cw.points[c, i] = cw.p[i]
     for r in range(k):
@@ -351,6 +564,9 @@ def write_rows(mode, c, v, cm, cw):
             g = 0.0
             for i in range(3):
                 g += cw.N[r, i] * cw.acc[i] + cw.H[r, i] * cw.pdot[i]
+            if turn:
+                for i in range(3):
+                    g += cw.W[r, i] * cw.alpha[i] + cw.Hw[r, i] * cw.omega[i]
             cw.gamma[row] = g
             if mode == MODE_DRIFT:
                 continue
@@ -360,9 +576,10 @@ def write_rows(mode, c, v, cm, cw):
         if mode == MODE_PHI:
             continue
         for j in range(n):
-            cw.J[row, j] = (
-                cw.N[r, 0] * cw.Jp[0, j] + cw.N[r, 1] * cw.Jp[1, j] + cw.N[r, 2] * cw.Jp[2, j]
-            )
+            d = cw.N[r, 0] * cw.Jp[0, j] + cw.N[r, 1] * cw.Jp[1, j] + cw.N[r, 2] * cw.Jp[2, j]
+            if turn:
+                d += cw.W[r, 0] * cw.Jw[0, j] + cw.W[r, 1] * cw.Jw[1, j] + cw.W[r, 2] * cw.Jw[2, j]
+            cw.J[row, j] = d
         if mode != MODE_TERMS:
             continue
         g = 0.0
@@ -370,6 +587,9 @@ def write_rows(mode, c, v, cm, cw):
             d = 0.0
             for i in range(3):
                 d += cw.N[r, i] * cw.dJp[i, j] + cw.H[r, i] * cw.Jp[i, j]
+            if turn:
+                for i in range(3):
+                    d += cw.W[r, i] * cw.dJw[i, j] + cw.Hw[r, i] * cw.Jw[i, j]
             cw.Jdot[row, j] = d
             g += d * v[j]
         cw.gamma[row] = g
@@ -378,18 +598,27 @@ def write_rows(mode, c, v, cm, cw):
 # --------------------------------------------------------------------------- Python API
 @dataclass(frozen=True)
 class FrameConstraint:
-    """One surface holding one point of one frame.
+    """One surface holding one point of one frame (and, optionally, one of its axes).
 
     Attributes:
         frame: Name of the constrained frame.
         surface: The surface (:func:`Plane`, :func:`Sphere` ... or any registered kind).
         offset: The constrained point in the frame's own axes [m] (the tool point); the
             frame's origin by default.
+        axis: A tool axis in the frame's own axes (stored normalised), held along the
+            surface's inward normal −∇h at the tool point by two more rows (dimensionless,
+            λ in N m; conventions §2); only on a one-row kind whose rows depend on the point
+            alone (plane, sphere, cylinder, a registered one-row kind). None: no axis rows.
+
+    Raises:
+        InvalidConstraint: A surface that is not a :class:`Surface`, an offset or axis that is
+            not 3 finite numbers, a zero axis, or an axis on a surface with no single normal.
     """
 
     frame: str
     surface: Surface
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    axis: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.surface, Surface):
@@ -397,24 +626,84 @@ class FrameConstraint:
                 f"constraint on {self.frame!r}: surface must be a Surface (Plane, Sphere ... "
                 f"or make_surface(kind, ...)), got {type(self.surface).__name__}"
             )
-        off = np.asarray(self.offset, dtype=float).reshape(-1)
-        if off.shape != (3,) or not np.all(np.isfinite(off)):
+        object.__setattr__(self, "offset", _three(self.frame, "offset", self.offset, "[m]"))
+        if self.axis is None:
+            return
+        a = np.asarray(_three(self.frame, "axis", self.axis, "(a direction in the frame's axes)"))
+        norm = float(np.linalg.norm(a))
+        if not norm > 1e-12:
             raise InvalidConstraint(
-                f"constraint on {self.frame!r}: offset must be 3 finite numbers [m], "
-                f"got {np.asarray(self.offset).tolist()}"
+                f"constraint on {self.frame!r}: the tool axis is the zero vector; give a "
+                "direction in the frame's axes, e.g. [0, 0, 1]"
             )
-        object.__setattr__(self, "offset", tuple(float(x) for x in off))
+        object.__setattr__(self, "axis", tuple(float(x) for x in a / norm))
+        problem = axis_refusal(self.surface)
+        if problem:
+            raise InvalidConstraint(f"constraint on {self.frame!r}: {problem}")
 
     @property
     def rows(self) -> int:
         """Number of rows of Φ this constraint contributes."""
-        return self.surface.rows
+        return self.surface.rows + (2 if self.axis is not None else 0)
+
+    @property
+    def rotating(self) -> int:
+        """What its rows depend on: ROWS_POINT, ROWS_AXIS or ROWS_FRAME."""
+        if self.surface.rotation:
+            return ROWS_FRAME
+        return ROWS_AXIS if self.axis is not None else ROWS_POINT
 
     @property
     def label(self) -> str:
-        """``"frame: kind"`` (with the offset when there is one)."""
-        off = "" if not any(self.offset) else f" (offset {list(self.offset)})"
-        return f"{self.frame}: {self.surface.kind}{off}"
+        """``"frame: kind"`` (with the offset and the axis when there are)."""
+        extra = []
+        if any(self.offset):
+            extra.append(f"offset {_short(self.offset)} m")
+        if self.axis is not None:
+            extra.append(f"axis {_short(self.axis)}")
+        more = f" ({', '.join(extra)})" if extra else ""
+        return f"{self.frame}: {self.surface.kind}{more}"
+
+    @property
+    def row_roles(self) -> list[str]:
+        """Each row's role: ``"surface"`` (a distance [m], λ a force [N]), ``"axis"`` (a tool
+        axis row, λ a torque [N m]) or ``"orientation"`` (a rotation kind's, λ in N m)."""
+        if self.surface.rotation:
+            return ["orientation"] * self.surface.rows
+        return ["surface"] * self.surface.rows + ["axis"] * (self.rows - self.surface.rows)
+
+
+def axis_refusal(surface: Surface) -> str:
+    """Why a tool axis cannot be held on ``surface`` ("" when it can)."""
+    if surface.rotation:
+        return (
+            f"a tool axis needs a surface with a normal; {surface.kind!r} holds the frame's "
+            "rotation itself (its own axis and direction)"
+        )
+    if surface.rows != 1:
+        return (
+            f"a tool axis needs a surface with one normal (plane, sphere, cylinder or a "
+            f"registered one-row kind); {surface.kind!r} has {surface.rows} rows and no single "
+            "normal"
+        )
+    return ""
+
+
+def _three(frame: str, what: str, value: Any, unit: str) -> tuple[float, float, float]:
+    try:
+        x = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        x = np.zeros(0)
+    if x.shape != (3,) or not np.all(np.isfinite(x)):
+        shown = str(value)[:80]
+        raise InvalidConstraint(
+            f"constraint on {frame!r}: {what} must be 3 finite numbers {unit}, got {shown}"
+        )
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def _short(x: Sequence[float]) -> str:
+    return "[" + ", ".join(f"{float(v):.4g}" for v in x) + "]"
 
 
 class ConstraintEvaluation(NamedTuple):
@@ -579,13 +868,66 @@ class ConstraintSet:
 
     @property
     def row_labels(self) -> list[str]:
-        """A label per row, ``"frame: kind"`` (``"frame: kind[i]"`` for multi-row surfaces)."""
+        """A label per row, ``"frame: kind"`` (``"frame: kind[i]"`` for multi-row surfaces,
+        ``"frame: kind axis[i]"`` for the two rows of a tool axis)."""
         labels = []
         for c in self.constraints:
-            for i in range(c.rows):
-                suffix = f"[{i}]" if c.rows > 1 else ""
+            k = c.surface.rows
+            for i in range(k):
+                suffix = f"[{i}]" if k > 1 else ""
                 labels.append(f"{c.frame}: {c.surface.kind}{suffix}")
+            for i in range(c.rows - k):
+                labels.append(f"{c.frame}: {c.surface.kind} axis[{i}]")
         return labels
+
+    @property
+    def row_roles(self) -> list[str]:
+        """Each row's role (:attr:`FrameConstraint.row_roles`): ``"surface"``, ``"axis"`` or
+        ``"orientation"``."""
+        return [role for c in self.constraints for role in c.row_roles]
+
+    @property
+    def row_units(self) -> list[str]:
+        """The unit of each row's multiplier: ``"N"`` for surface rows, ``"N m"`` for rows of
+        the rotation (a tool axis, an orientation)."""
+        return ["N" if role == "surface" else "N m" for role in self.row_roles]
+
+    def broadcast_force(self, value: float) -> np.ndarray:
+        """λd (m,) for one number: ``value`` [N] on every surface row, 0 N m on the rows of
+        the rotation (a contact force is pressed, a tool axis or an orientation only held)."""
+        return np.array([float(value) if r == "surface" else 0.0 for r in self.row_roles])
+
+    def check_start(self, q: np.ndarray) -> None:
+        """Refuse a start whose tool axis points away from its surface, or whose orientation
+        is 90° or more from the one held (there the rows' other zero lies: R a = +∇h).
+
+        Raises:
+            InvalidConstraint: Naming the frame, the angle and the fix.
+        """
+        q, _ = check_state(self.robot, q)
+        model, data = self.robot.model, self._data
+        pin.framesForwardKinematics(model, data, q)
+        points = self.compute_points(q)
+        for c, fid, p in zip(self.constraints, self.frame_ids, points, strict=True):
+            R = data.oMf[fid].rotation
+            if c.surface.rotation:
+                why = c.surface.check_start(p, R)
+                if why:
+                    raise InvalidConstraint(f"constraint on {c.frame!r}: {why}")
+                continue
+            if c.axis is None:
+                continue
+            n = c.surface.evaluate(p).N[0]
+            cos = float((R @ np.asarray(c.axis)) @ (-n / np.linalg.norm(n)))
+            if cos > 0.0:
+                continue
+            angle = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+            raise InvalidConstraint(
+                f"constraint on {c.frame!r}: at the start the tool axis {_short(c.axis)} points "
+                f"away from the {c.surface.kind} ({angle:.0f} degrees from the inward normal "
+                "-grad h; the axis rows hold it only within 90 degrees); start with the axis "
+                "pointing into the surface ([initial]), or give the opposite axis"
+            )
 
     @property
     def row_slices(self) -> list[slice]:
@@ -610,6 +952,11 @@ class ConstraintSet:
             cm.offset[c] = con.offset
             # the point in its parent joint's frame: iMf · offset
             cm.local_point[c] = frame.placement.act(np.asarray(con.offset, dtype=float))
+            cm.rotating[c] = con.rotating
+            cm.axis_vectors[c] = 0.0
+            if con.axis is not None:
+                cm.axis_vectors[c] = axis_complement(np.asarray(con.axis)).reshape(-1)
+            cm.local_rotation[c] = np.asarray(frame.placement.rotation).reshape(-1)
             joint = int(frame.parentJoint)
             support = set(int(j) for j in model.supports[joint])
             cm.support[c] = 0

@@ -10,9 +10,12 @@ readable API (``ConstraintSet``, ``ReducedDynamics``, the controllers' ``step``,
 ``evaluate``) and the closed loop call these same entry points: there is no second copy.
 
 This file is not imported as a module. :mod:`constrained_control.compiled` writes its text,
-followed by a generated ``surface_rows(kind, prm, p, pdot, h, N, H)`` that dispatches over the
-surface registry, into a module of the user's cache folder, and imports that; numba caches
-its machine code there. (It contains no ``from __future__`` import for that reason.)
+followed by the generated dispatches over the surface registry (``surface_rows(kind, prm, p,
+pdot, h, N, H)`` for kinds of the point, ``frame_rows(kind, prm, p, R, pdot, omega, h, N, W,
+H, Hw)`` for kinds of the frame's rotation, ``surface_third(kind, ...)`` for the third
+derivative a tool axis needs), into a module of the user's cache folder, and imports that;
+numba caches its machine code there. (It contains no ``from __future__`` import for that
+reason.)
 
 Every entry point returns a :class:`~constrained_control.errors.KernelStatus` (or, where
 documented, a plain result) and writes into the packed arrays it is given.
@@ -29,9 +32,15 @@ from constrained_control.constraint import (
     MODE_JACOBIAN,
     MODE_PHI,
     MODE_TERMS,
+    ROWS_FRAME,
+    ROWS_POINT,
     _constraint_set_layout,
+    axis_rows,
     frame_point,
+    frame_rotation,
     joint_point,
+    joint_rotation,
+    tool_vectors,
     write_rows,
 )
 from constrained_control.control.bounds import regressor_bound
@@ -92,20 +101,68 @@ SINGULAR_POINT = int(KernelStatus.SINGULAR_POINT)
 NEWTON_NEEDED = int(KernelStatus.NEWTON_NEEDED)
 
 if TYPE_CHECKING:  # defined by the generated module (see constrained_control.compiled)
-    from constrained_control._rows import surface_rows
+    from constrained_control._rows import frame_rows, surface_rows, surface_third
 
 
 # ----------------------------------------------------------------------------- constraint
 @njit(cache=True, inline="always", error_model="numpy")
+def pose_rows(mode, c, cm, cw):
+    """The rows of constraint c when they depend on its frame's rotation (``cm.rotating[c]``,
+    the frame's rotation already in ``cw.R``, ``cw.omega``, ``cw.alpha``).
+
+    A rotation kind writes its own (``frame_rows``). A one-row kind with a tool axis: its row,
+    then the Hessian ∇²h (three evaluations with unit ṗ: row j of ``cw.hess`` = ∇²h e_j), the
+    third derivatives ∇³h[ṗ, s_i] (not in MODE_PHI and MODE_JACOBIAN, where ṗ = 0: zero) and
+    the two axis rows (constraint.axis_rows). Returns False where the rows have no gradient.
+    """
+    kind = cm.kinds[c]
+    prm = cm.prm[c]
+    if cm.rotating[c] == ROWS_FRAME:
+        return frame_rows(kind, prm, cw.p, cw.R, cw.pdot, cw.omega, cw.h, cw.N, cw.W, cw.H, cw.Hw)
+    if not surface_rows(kind, prm, cw.p, cw.pdot, cw.h, cw.N, cw.H):
+        return False
+    tool_vectors(c, cm, cw)
+    for j in range(3):
+        for i in range(3):
+            cw.unit[i] = 1.0 if i == j else 0.0
+        if not surface_rows(kind, prm, cw.p, cw.unit, cw.hx, cw.Nx, cw.Hx):
+            return False
+        for i in range(3):
+            cw.hess[j, i] = cw.Hx[0, i]
+    if mode in (MODE_PHI, MODE_JACOBIAN):
+        for r in range(2):
+            for i in range(3):
+                cw.third[r, i] = 0.0
+    else:
+        for r in range(2):
+            ok = surface_third(
+                kind, prm, cw.p, cw.pdot, cw.tool[r], cw.T3, cw.pp, cw.pm, cw.hx, cw.Nx, cw.Hp,
+                cw.Hm,
+            )  # fmt: skip
+            if not ok:
+                return False
+            for i in range(3):
+                cw.third[r, i] = cw.T3[0, i]
+    axis_rows(cw)
+    return True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def stack_frame_rows(mode, v, H4, J6, dJ6, A6, V6, cm, cw):
-    """The rows of every constraint from its frame's kinematics (see constraint.frame_point).
+    """The rows of every constraint from its frame's kinematics (see constraint.frame_point,
+    constraint.frame_rotation).
 
     Returns -1, or the index of the first constraint whose point is where its surface has no
     gradient (also left in ``cw.scratch[7]``).
     """
     for c in range(cm.kinds.shape[0]):
         frame_point(mode, c, v, H4, J6, dJ6, A6, V6, cm.offset[c], cw)
-        if not surface_rows(cm.kinds[c], cm.prm[c], cw.p, cw.pdot, cw.h, cw.N, cw.H):
+        if cm.rotating[c] == ROWS_POINT:
+            ok = surface_rows(cm.kinds[c], cm.prm[c], cw.p, cw.pdot, cw.h, cw.N, cw.H)
+        else:
+            frame_rotation(mode, c, v, H4, J6, dJ6, A6, V6, cw)
+            ok = pose_rows(mode, c, cm, cw)
+        if not ok:
             cw.scratch[7] = c
             return c
         write_rows(mode, c, v, cm, cw)
@@ -118,7 +175,12 @@ def stack_joint_rows(v, oMi_p, oMi_R, v6, a6, g, Jw, cm, cw):
     Φ, J, γ and the normals (MODE_DYNAMICS). Returns -1 or the failing constraint."""
     for c in range(cm.kinds.shape[0]):
         joint_point(c, v, oMi_p, oMi_R, v6, a6, g, Jw, cm.support[c], cm.local_point[c], cw)
-        if not surface_rows(cm.kinds[c], cm.prm[c], cw.p, cw.pdot, cw.h, cw.N, cw.H):
+        if cm.rotating[c] == ROWS_POINT:
+            ok = surface_rows(cm.kinds[c], cm.prm[c], cw.p, cw.pdot, cw.h, cw.N, cw.H)
+        else:
+            joint_rotation(c, oMi_R, v6, a6, Jw, cm.support[c], cm.local_rotation[c], cw)
+            ok = pose_rows(MODE_DYNAMICS, c, cm, cw)
+        if not ok:
             cw.scratch[7] = c
             return c
         write_rows(MODE_DYNAMICS, c, v, cm, cw)
