@@ -161,7 +161,9 @@ def build_reference(scenario: Scenario, task: TaskPlan | None = None) -> TaskRef
                     points=tr.points,
                 )
             value = np.asarray(tr.force, dtype=float)
-            value = np.full(m, float(value)) if value.ndim == 0 else value.reshape(-1)
+            if value.ndim == 0:  # on the surface rows; 0 N m on a tool axis's, an orientation's
+                value = scenario.constraint.broadcast_force(float(value))
+            value = value.reshape(-1)
             if value.shape != (m,):
                 raise SpecError(
                     where, "[trajectory]", f"key 'force' needs {m} values (one per row)"
@@ -308,6 +310,12 @@ def build_experiment(
     robot = scenario.robot
     dyn = scenario.dynamics
     task = plan_task_path(scenario)  # task space: sets q0 and the partition first
+    if task is not None:  # the path's start, like [initial]'s: no tool axis along +∇h
+        try:
+            scenario.constraint.check_start(scenario.q0)
+        except ConstrainedControlError as exc:
+            _add_context(exc, where, "[trajectory]")
+            raise
     dyn.freeze_partition(scenario.q0)
     p = dyn.n - dyn.m
     reference = build_reference(scenario, task)

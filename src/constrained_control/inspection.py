@@ -21,7 +21,11 @@ class Inspection:
         joints: Joint names in Pinocchio order.
         locked_joints: Locked joint names.
         m: Constraint rows.
-        constraints: ``"frame: kind"`` of each constraint.
+        constraints: ``"frame: kind"`` of each constraint (with its tool ``offset`` [m] and
+            ``axis`` when given).
+        row_labels: One label per row (``"tool0: plane axis[0]"`` for a tool axis's rows).
+        row_units: The unit of each row's λ: ``"N"`` (a surface row), ``"N m"`` (a tool
+            axis's or an orientation's row).
         force_coordinates: Joint names of q1.
         position_coordinates: Joint names of q2.
         partition_fixed: Whether the user fixed the partition.
@@ -31,7 +35,8 @@ class Inspection:
         phi_max: max |Φ(q0)| [m].
         M2_eigenvalues: Eigenvalues of M2*(q0) (n − m,) [kg m²].
         skew_residual: Relative residual of Ṁ2* − 2C2* skew-symmetry at a seeded tangent velocity.
-        holding_force: λ (m,) [N] at rest with τ = 0 (a limp robot released on the surface).
+        holding_force: λ (m,) [N, or N m on rows of the rotation] at rest with τ = 0 (a limp
+            robot released on the surface).
         kkt_qdd_error: Relative difference of q̈ from ``forward`` and a full-space KKT solve.
         kkt_lambda_error: The same for λ.
     """
@@ -42,6 +47,8 @@ class Inspection:
     locked_joints: list[str]
     m: int
     constraints: list[str]
+    row_labels: list[str]
+    row_units: list[str]
     force_coordinates: list[str]
     position_coordinates: list[str]
     partition_fixed: bool
@@ -66,6 +73,8 @@ class Inspection:
             f"robot        {self.robot}: nv = {self.nv}, joints {', '.join(self.joints)}",
             f"locked       {', '.join(self.locked_joints) or '(none)'}",
             f"constraints  m = {self.m}: {'; '.join(self.constraints)}",
+            "rows         "
+            + "; ".join(f"{r} [{u}]" for r, u in zip(self.row_labels, self.row_units, strict=True)),
             f"partition    force q1 = {self.force_coordinates}, position q2 = "
             f"{self.position_coordinates} ({'fixed' if self.partition_fixed else 'automatic'})",
             f"             cond(J1) = {self.cond_J1:.4g}, ||J||_F ||J1^-1||_F = "
@@ -77,7 +86,7 @@ class Inspection:
             "  (N = dM2*/dt - 2 C2*, Property 3)",
             "  lambda     "
             + np.array2string(np.array(self.holding_force), precision=4)
-            + " N at rest with tau = 0",
+            + f" {_units(self.row_units)} at rest with tau = 0",
             f"  vs KKT     qdd rel. err {f(self.kkt_qdd_error, precision=2)}, "
             f"lambda rel. err {f(self.kkt_lambda_error, precision=2)}",
         ]
@@ -103,7 +112,9 @@ def inspect_scenario(scenario: Scenario, seed: int = 0) -> Inspection:
         joints=scenario.robot.joint_names,
         locked_joints=list(scenario.robot.locked_joints),
         m=dyn.m,
-        constraints=[f"{c.frame}: {c.surface.kind}" for c in scenario.constraint.constraints],
+        constraints=scenario.constraint.labels,
+        row_labels=scenario.constraint.row_labels,
+        row_units=scenario.constraint.row_units,
         force_coordinates=part.force_names,
         position_coordinates=part.position_names,
         partition_fixed=part.fixed,
@@ -117,3 +128,10 @@ def inspect_scenario(scenario: Scenario, seed: int = 0) -> Inspection:
         kkt_qdd_error=e_qdd,
         kkt_lambda_error=e_lam,
     )
+
+
+def _units(units: list[str]) -> str:
+    """``"N"`` when every row is a force, else the units row by row (``"[N, N m, N m]"``)."""
+    if all(u == "N" for u in units):
+        return "N"
+    return "[" + ", ".join(units) + "]"

@@ -70,7 +70,7 @@ class Scenario:
         for i, c in enumerate(spec.constraint):
             with _Context(f"{where}: [[constraint]] #{i + 1}"):
                 robot.frame_id(c.frame)
-                items.append(FrameConstraint(c.frame, build_surface(c)))
+                items.append(FrameConstraint(c.frame, build_surface(c), c.tool_point, c.held_axis))
         constraint = ConstraintSet(robot, items)
         with _Context(f"{where}: [[constraint]]"):
             if constraint.m == robot.nv:
@@ -87,6 +87,7 @@ class Scenario:
             q = _initial_configuration(robot, spec, where)
         with _Context(f"{where}: [initial] (projecting onto the constraint)"):
             q0 = dynamics.project(q)
+            constraint.check_start(q0)  # a tool axis along +∇h, an orientation past 90°
             dynamics.compute(q0)  # refuses a singular fixed partition at the start
         return cls(robot, constraint, dynamics, q0, spec, path)
 

@@ -102,12 +102,26 @@ class RobotSpec(BaseModel):
         return self
 
 
-#: Keys of a ``[[constraint]]`` table that are not its surface kind's.
-CONSTRAINT_KEYS = ("frame", "surface")
+#: Keys of a ``[[constraint]]`` table that are not its surface kind's (and ``axis``, the tool
+#: axis, unless the kind has a key of that name: the cylinder's axis, the orientation's).
+CONSTRAINT_KEYS = ("frame", "surface", "offset", "tool_axis")
+
+
+def _kind_has_axis(surface: str) -> bool:
+    """Whether the kind ``surface`` has its own key ``axis`` (False for an unknown kind)."""
+    from .errors import InvalidConstraint
+    from .surfaces import surface_kind
+
+    try:
+        return "axis" in surface_kind(surface).keys.model_fields
+    except InvalidConstraint:
+        return False
 
 
 class ConstraintSpec(BaseModel):
-    """``[[constraint]]``: ``frame``, ``surface`` (a registered kind) and that kind's keys.
+    """``[[constraint]]``: ``frame``, ``surface`` (a registered kind) and that kind's keys,
+    ``offset`` (the tool point in the frame's axes [m]) and the tool axis (``axis``, or
+    ``tool_axis`` on a kind that has its own ``axis`` key such as the cylinder).
 
     The kind's keys are validated by the kind's own model (:mod:`constrained_control.surfaces`)
     in :func:`validate_spec`; they are kept in :attr:`surface_keys`.
@@ -116,11 +130,32 @@ class ConstraintSpec(BaseModel):
     model_config = ConfigDict(extra="allow", allow_inf_nan=False, strict=True, frozen=True)
     frame: Name
     surface: Name
+    offset: Vec3 | None = None
+    tool_axis: Vec3 | None = None
 
     @property
     def surface_keys(self) -> dict[str, Any]:
         """The surface kind's keys as written."""
-        return dict(self.model_extra or {})
+        keys = dict(self.model_extra or {})
+        if "axis" in keys and not _kind_has_axis(self.surface):
+            del keys["axis"]
+        return keys
+
+    @property
+    def tool_point(self) -> tuple[float, float, float]:
+        """``offset`` [m] in the frame's axes ((0, 0, 0): the frame's origin)."""
+        x = self.offset or [0.0, 0.0, 0.0]
+        return (float(x[0]), float(x[1]), float(x[2]))
+
+    @property
+    def held_axis(self) -> tuple[float, float, float] | None:
+        """The tool axis in the frame's axes (``tool_axis``, or ``axis`` when the kind has no
+        key of that name), None when none is given."""
+        extra = self.model_extra or {}
+        x = self.tool_axis
+        if x is None and "axis" in extra and not _kind_has_axis(self.surface):
+            x = extra["axis"]
+        return None if x is None else (float(x[0]), float(x[1]), float(x[2]))
 
 
 class PartitionSpec(BaseModel):
@@ -644,7 +679,13 @@ def _check_constraint_tables(data: Mapping[str, Any], path: str) -> None:
             kind = surface_kind(name)
         except InvalidConstraint as exc:
             raise SpecError(path, where, str(exc)) from exc
-        keys = {k: v for k, v in item.items() if k not in CONSTRAINT_KEYS}
+        own_axis = "axis" in kind.keys.model_fields
+        _check_tool_keys(item, kind, own_axis, path, where)
+        keys = {
+            k: v
+            for k, v in item.items()
+            if k not in CONSTRAINT_KEYS and not (k == "axis" and not own_axis)
+        }
         try:
             kind.keys.model_validate(keys)
         except ValidationError as exc:
@@ -653,7 +694,11 @@ def _check_constraint_tables(data: Mapping[str, Any], path: str) -> None:
             loc = [str(x) for x in err.get("loc", ()) if not isinstance(x, int)]
             key = loc[0] if loc else ""
             if err.get("type") == "extra_forbidden":
-                fields = [*CONSTRAINT_KEYS, *kind.keys.model_fields]
+                fields = [
+                    *CONSTRAINT_KEYS,
+                    *([] if own_axis else ["axis"]),
+                    *kind.keys.model_fields,
+                ]
                 problem = f"unknown key {echo(key)} for surface {echo(name)}" + _suggest_list(
                     key, fields
                 ).replace("; valid:", "; valid keys:")
@@ -664,9 +709,74 @@ def _check_constraint_tables(data: Mapping[str, Any], path: str) -> None:
                 msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
                 got = err.get("input")
                 shown = "" if isinstance(got, dict) else f" (got {echo(got)})"
-                problem = f"key {echo(key)}: {msg}{shown}"
+                problem = f"key {echo(key)}: {msg}{shown}" if key else f"{msg}"
             more = f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""
             raise SpecError(path, where, problem + more) from exc
+
+
+def _three_numbers(value: Any) -> bool:
+    return (
+        isinstance(value, list)
+        and len(value) == 3
+        and all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)
+        and all(math.isfinite(x) for x in value)
+    )
+
+
+def _check_tool_keys(
+    item: Mapping[str, Any], kind: Any, own_axis: bool, path: str, where: str
+) -> None:
+    """Check a ``[[constraint]]``'s ``offset`` and tool axis (``axis`` or ``tool_axis``).
+
+    Raises:
+        SpecError: Not 3 finite numbers, a zero axis, the axis given twice, or an axis on a
+            kind with no single normal (naming the table and the key).
+    """
+    from .errors import SpecError
+
+    if "offset" in item and not _three_numbers(item["offset"]):
+        raise SpecError(
+            path,
+            where,
+            "key 'offset': the tool point needs 3 finite numbers [m] in the frame's axes, e.g. "
+            f"[0.0, 0.0, 0.1] (got {echo(item['offset'])})",
+        )
+    names = ["tool_axis"] if own_axis else ["axis", "tool_axis"]
+    given = [k for k in names if k in item]
+    if not given:
+        return
+    if len(given) > 1:
+        raise SpecError(
+            path, where, "the tool axis is given twice ('axis' and 'tool_axis'): keep one"
+        )
+    key = given[0]
+    value = item[key]
+    if not _three_numbers(value):
+        raise SpecError(
+            path,
+            where,
+            f"key {key!r}: the tool axis needs 3 finite numbers, a direction in the frame's axes, "
+            f"e.g. [0.0, 0.0, 1.0] (got {echo(value)})",
+        )
+    if math.sqrt(sum(float(x) ** 2 for x in value)) < 1e-12:
+        raise SpecError(
+            path,
+            where,
+            f"key {key!r}: the tool axis is the zero vector; give a direction in the frame's axes, "
+            "e.g. [0.0, 0.0, 1.0]",
+        )
+    if kind.rotation or kind.rows != 1:
+        what = (
+            "holds the frame's rotation itself (its own axis and direction)"
+            if kind.rotation
+            else f"has {kind.rows} rows and no single normal"
+        )
+        raise SpecError(
+            path,
+            where,
+            f"key {key!r}: a tool axis needs a surface with one normal (plane, sphere, cylinder "
+            f"or a registered one-row kind); {kind.name!r} {what}",
+        )
 
 
 def _nesting(data: Any) -> int:

@@ -8,8 +8,11 @@ drawing satisfy Φ = 0, and the force arrow is the contact force
 .. math:: f = \sum_i \lambda_i\, n_i = N^\top \lambda,\qquad J^\top\lambda = J_p^\top f,
 
 with n_i the unit normal of row i at the frame (a row of :math:`N = \nabla h^\top`), i.e. the
-force Jᵀλ seen at the frame. Paths live under ``/task``, the robot under ``/robot``; the
-legend is not drawn in 3-D but sent to the page's screen-space overlay
+force Jᵀλ seen at the frame (for the rows of a tool axis, n_i is ∂Φ_i/∂p: the force part of
+their reaction). The tool point of each constraint is drawn as a small ball, joined to its
+frame's origin by a rod when it has an ``offset``, with its tool ``axis`` as a short rod
+(:meth:`TaskScene.tool_transforms`). Paths live under ``/task``, the robot under ``/robot``;
+the legend is not drawn in 3-D but sent to the page's screen-space overlay
 (:mod:`~constrained_control.viz.overlay`).
 """
 
@@ -35,6 +38,10 @@ from ..trajectory import TaskReference
 DESIRED_COLOR = 0x2CA02C
 ACTUAL_COLOR = 0xD62728
 FORCE_COLOR = 0xFF7F0E
+TOOL_COLOR = 0x9467BD
+#: Radius of the tool-point ball and length of the drawn tool axis [m].
+TOOL_POINT_RADIUS = 0.008
+TOOL_AXIS_LENGTH = 0.06
 
 
 @dataclass
@@ -228,6 +235,26 @@ class TaskScene:
             for k in range(len(self.constraints))
         ]
 
+    def tool_transforms(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Transforms of each constraint's tool drawing at q: ``task/tool/<k>/point`` (a ball
+        at the constrained point), ``.../shank`` (a unit y-cylinder stretched from the frame's
+        origin to the point; only with an offset) and ``.../axis`` (from the point along the
+        world tool axis R a, :data:`TOOL_AXIS_LENGTH` long; only with an axis)."""
+        points = self.frame_positions(q)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        out = {}
+        for k, (c, fid) in enumerate(zip(self.constraints, self.frame_ids, strict=True)):
+            M = self.data.oMf[fid]
+            out[f"task/tool/{k}/point"] = _homogeneous(np.eye(3), points[k])
+            if any(c.offset):
+                out[f"task/tool/{k}/shank"] = arrow_transforms(
+                    M.translation, points[k] - M.translation, 1.0
+                )[0]
+            if c.axis is not None:
+                a = M.rotation @ np.asarray(c.axis)
+                out[f"task/tool/{k}/axis"] = arrow_transforms(points[k], a, TOOL_AXIS_LENGTH)[0]
+        return out
+
     def camera(self) -> tuple[np.ndarray, np.ndarray]:
         """(target, camera position) framing the task [m]."""
         pts = np.vstack([self.frame_positions(self.q0), self.robot_points()])
@@ -268,6 +295,12 @@ class TaskScene:
                 mat = g.MeshPhongMaterial(color=FORCE_COLOR, opacity=opacity, transparent=True)
                 vis[f"task/{name}/{k}/shaft"].set_object(shaft, mat)
                 vis[f"task/{name}/{k}/head"].set_object(head, mat)
+        tool = g.MeshPhongMaterial(color=TOOL_COLOR)
+        for part in self.tool_transforms(self.q0):
+            if part.endswith("/point"):
+                vis[part].set_object(g.Sphere(TOOL_POINT_RADIUS), tool)
+            else:
+                vis[part].set_object(g.Cylinder(1.0, 0.003), tool)
         self._draw_label(vis)
         target, eye = self.camera()
         set_camera(vis, target, eye)
@@ -289,6 +322,11 @@ class TaskScene:
         for c in self.constraints:
             text = f"constraint {c.frame}: {c.surface.kind} (where Φ = 0)"
             items.append({"kind": "surface", "color": _css(SURFACE_COLOR), "text": text})
+        for c in self.constraints:
+            if any(c.offset) or c.axis is not None:
+                what = "tool point" + (" and axis" if c.axis is not None else "")
+                text = f"{what} of {c.label}"
+                items.append({"kind": "line", "color": _css(TOOL_COLOR), "text": text})
         return items
 
     def _draw_label(self, vis: Any) -> None:
@@ -324,6 +362,7 @@ class TaskScene:
     ) -> dict[str, np.ndarray]:
         """Every moving object's transform at a state (robot visuals, force arrows)."""
         out = self.robot_transforms(q)
+        out.update(self.tool_transforms(q))
         for name, value in (("force", lam), ("force_desired", lam_d)):
             if value is None:
                 value = np.zeros(sum(c.rows for c in self.constraints))
