@@ -57,9 +57,14 @@ def stderr_lines(text: str) -> list[str]:
 #: The example's ellipsoid is registered for the whole session, so that every test that runs
 #: over the registered surface kinds runs over a kind defined outside the package too.
 CUSTOM_SURFACE = _import_example("custom_surface")
-SURFACE_KINDS = [k.name for k in registered_kinds()]
-BUILTIN_KINDS = ["plane", "sphere", "cylinder", "circle", "line", "point"]
-assert SURFACE_KINDS[: len(BUILTIN_KINDS)] == BUILTIN_KINDS and "ellipsoid" in SURFACE_KINDS
+#: The kinds of the point (surfaces: rows h(p)); FRAME_KINDS: rows of the frame's rotation.
+SURFACE_KINDS = [k.name for k in registered_kinds() if not k.rotation]
+FRAME_KINDS = [k.name for k in registered_kinds() if k.rotation]
+BUILTIN_KINDS = ["plane", "sphere", "cylinder", "circle", "line", "point", "orientation"]
+assert [k.name for k in registered_kinds()][: len(BUILTIN_KINDS)] == BUILTIN_KINDS
+assert "ellipsoid" in SURFACE_KINDS and FRAME_KINDS == ["orientation"]
+#: The kinds a tool axis can be held on (one row, a normal).
+AXIS_KINDS = ["plane", "sphere", "cylinder", "ellipsoid"]
 
 #: (example name, locked joints, constrained frame, a configuration away from singularities)
 ARMS = {
@@ -122,6 +127,33 @@ def make_surface(kind: str, p0: np.ndarray, rng: np.random.Generator):
         w = _unit(rng.normal(size=3))
         return _make("ellipsoid", center=p0 - a * w, semi_axes=a)
     raise ValueError(f"no test surface for kind {kind!r}: add one to conftest.make_surface")
+
+
+def make_tool_surface(kind: str, p0: np.ndarray, inward: np.ndarray, rng: np.random.Generator):
+    """A one-row surface of ``kind`` through ``p0`` whose inward normal −∇h at p0 is the unit
+    vector ``inward`` (a tool axis along ``inward`` starts aligned)."""
+    r = 0.3
+    u = _unit(np.asarray(inward, dtype=float))
+    if kind == "plane":
+        return Plane(p0, -u)
+    if kind == "sphere":
+        return Sphere(p0 + r * u, r)
+    if kind == "cylinder":
+        a = _perpendicular(u, rng)
+        return Cylinder(p0 + r * u + 0.1 * a, a, r)
+    if kind == "ellipsoid":
+        A = np.array([0.30, 0.25, 0.20])
+        w = _unit(-A * u)  # p0 = c + A w has ∇f ∝ w / A ∝ −u
+        return _make("ellipsoid", center=p0 - A * w, semi_axes=A)
+    raise ValueError(f"no tool surface for kind {kind!r}: add one to conftest.make_tool_surface")
+
+
+def tool_frame(robot: Robot, frame: str, q: np.ndarray, offset) -> tuple[np.ndarray, np.ndarray]:
+    """(the point at ``offset`` (frame axes) [m], the frame's rotation) at q, by Pinocchio."""
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    M = data.oMf[robot.model.getFrameId(frame)]
+    return M.act(np.asarray(offset, dtype=float)), M.rotation.copy()
 
 
 def make_dynamics(robot: Robot, frame: str, kind: str, qa: np.ndarray, seed: int = 0):

@@ -162,3 +162,90 @@ def test_console_script_version() -> None:
     )
     assert res.returncode == 0
     assert re.fullmatch(r"constrained-control \d+\.\d+\.\d+\S*\n", res.stdout), res.stdout
+
+
+# ------------------------------------------------------------------ tool point and tool axis
+UR5 = '[robot]\nexample = "ur5"\n'
+UR5_INIT = "[initial]\nq = [0.0, -1.2, 1.5, -1.9, -1.57, 0.3]\n"
+#: tool0's z axis and origin at UR5_INIT, to 1e-4 (a plane normal to z keeps the axis aligned)
+TOOL_Z = "[0.0292, 0.0008, -0.9996]"
+TOOL0 = "[0.6257, 0.1092, 0.2899]"
+
+
+def _plane(extra: str, normal: str = "[0.0, 0.0, 1.0]", point: str = TOOL0) -> str:
+    return (
+        f'[[constraint]]\nframe = "tool0"\nsurface = "plane"\npoint = {point}\n'
+        f"normal = {normal}\n{extra}"
+    )
+
+
+TOOL_INPUTS = [
+    pytest.param(_plane("offset = [0.0, 0.1]\n"), ["[[constraint]] #1", "'offset'", "3 finite"],
+                 id="offset_length"),
+    pytest.param(_plane('offset = [0.0, "x", 0.1]\n'), ["'offset'", "3 finite"], id="offset_text"),
+    pytest.param(_plane("axis = [0.0, 1.0]\n"), ["'axis'", "3 finite numbers", "frame's axes"],
+                 id="axis_length"),
+    pytest.param(_plane("axis = [0.0, 0.0, 0.0]\n"), ["'axis'", "zero vector"], id="axis_zero"),
+    pytest.param(
+        '[[constraint]]\nframe = "tool0"\nsurface = "line"\npoint = [0.4, 0.1, 0.4]\n'
+        "direction = [1.0, 0.0, 0.0]\naxis = [0.0, 0.0, 1.0]\n",
+        ["'axis'", "one normal", "'line' has 2 rows"],
+        id="axis_on_line",
+    ),
+    pytest.param(
+        '[[constraint]]\nframe = "tool0"\nsurface = "orientation"\naxis = [0.0, 0.0, 1.0]\n'
+        "direction = [0.0, 0.0, -1.0]\ntool_axis = [0.0, 0.0, 1.0]\n",
+        ["'tool_axis'", "'orientation' holds the frame's rotation"],
+        id="axis_on_orientation",
+    ),
+    pytest.param(
+        _plane("axis = [0.0, 0.0, 1.0]\ntool_axis = [0.0, 0.0, 1.0]\n"),
+        ["given twice"],
+        id="axis_twice",
+    ),
+    pytest.param(
+        _plane("axis = [0.0, 0.0, 1.0]\n", normal=TOOL_Z),
+        ["[initial]", "'tool0'", "points away from the plane", "180 degrees"],
+        id="axis_points_away",
+    ),
+    pytest.param(
+        '[[constraint]]\nframe = "tool0"\nsurface = "orientation"\nfull = true\n',
+        ["[[constraint]] #1", "full = true needs rpy"],
+        id="orientation_without_rpy",
+    ),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("table", "culprits"), TOOL_INPUTS)
+def test_bad_tool_point_and_axis_one_error_line(
+    tmp_path: Path, table: str, culprits: list[str]
+) -> None:
+    spec = tmp_path / "spec.toml"
+    spec.write_text(UR5 + table + UR5_INIT, encoding="utf-8")
+    res = run_cli("inspect", str(spec), timeout=300.0)
+    assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
+    assert "Traceback" not in res.stderr and res.stdout == ""
+    lines = stderr_lines(res.stderr)
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    for culprit in culprits:
+        assert culprit in lines[0], f"{culprit!r} not in {lines[0]!r}"
+
+
+def test_inspect_reports_the_tool_point_and_axis(tmp_path: Path) -> None:
+    """A tool point 10 cm along tool0's z, its z axis normal to a plane: three rows, the axis
+    rows' λ in N m."""
+    spec = tmp_path / "spec.toml"
+    normal = "[-0.0292, -0.0008, 0.9996]"  # −(tool z): the tool presses into the plane
+    point = "[0.6287, 0.1093, 0.1899]"  # 10 cm below tool0
+    table = _plane("offset = [0.0, 0.0, 0.1]\naxis = [0.0, 0.0, 1.0]\n", normal, point)
+    spec.write_text(UR5 + table + UR5_INIT, encoding="utf-8")
+    res = run_cli("inspect", "--json", str(spec), timeout=300.0)
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    assert report["m"] == 3
+    assert report["constraints"] == ["tool0: plane (offset [0, 0, 0.1] m, axis [0, 0, 1])"]
+    assert report["row_labels"] == ["tool0: plane", "tool0: plane axis[0]", "tool0: plane axis[1]"]
+    assert report["row_units"] == ["N", "N m", "N m"]
+    assert report["phi_max"] < 1e-12 and report["kkt_lambda_error"] < 1e-9
+    text = run_cli("inspect", str(spec), timeout=300.0).stdout
+    assert "tool0: plane axis[0] [N m]" in text and "[N, N m, N m] at rest" in text

@@ -156,3 +156,161 @@ def test_closed_loop_plant_is_the_physics(kind):
         # measured: ~4e-14 rad and ~4e-11 rad/s (finite differences of Φ set the floor)
         assert np.max(np.abs(q1 - log["q"][k + 1])) <= 1e-12
         assert np.max(np.abs(v1 - log["v"][k + 1])) <= 1e-9 * (1 + np.abs(v1).max())
+
+
+# ------------------------------------------------------------------ rows of the rotation
+TOOL_AXIS = (0.2, -0.1, 1.0)
+
+
+def _rotation_case(robot, frame, qa, case: str) -> list[dict]:
+    """Spec tables of a case with rows of the frame's rotation, aligned at qa: a tool point
+    and axis on a plane or a sphere, or a tool point on a plane and the whole orientation."""
+    from conftest import make_tool_surface, tool_frame
+
+    p0, R0 = tool_frame(robot, frame, qa, OFFSET)
+    a = np.asarray(TOOL_AXIS) / np.linalg.norm(TOOL_AXIS)
+    kind = "sphere" if case == "axis-sphere" else "plane"
+    surface = make_tool_surface(kind, p0, R0 @ a, np.random.default_rng(9))
+    table = {"frame": frame, "surface": kind, **surface.values.model_dump(), "offset": list(OFFSET)}
+    if case.startswith("axis-"):
+        return [{**table, "axis": list(TOOL_AXIS)}]
+    rpy = pin.rpy.matrixToRpy(R0).tolist()
+    return [table, {"frame": frame, "surface": "orientation", "full": True, "rpy": rpy}]
+
+
+def _constraints(robot, tables) -> list[FrameConstraint]:
+    from constrained_control.spec import validate_spec
+
+    spec = validate_spec({"robot": {"example": "ur5"}, "constraint": tables})
+    from constrained_control.scenario import build_surface
+
+    return [
+        FrameConstraint(c.frame, build_surface(c), c.tool_point, c.held_axis)
+        for c in spec.constraint
+    ]
+
+
+@pytest.mark.parametrize("case", ["axis-plane", "axis-sphere", "orientation-full"])
+def test_plant_rows_of_the_rotation_match_pinocchio_and_the_frame_rows(arm, case):
+    """The plant's rows from the joint kinematics (joint_rotation) against the frame rows, and
+    its q̈, λ against pin.forwardDynamics, for a tool axis and an orientation."""
+    robot, frame, qa = arm
+    rng = np.random.default_rng(6)
+    cons = _constraints(robot, _rotation_case(robot, frame, qa, case))
+    dist = Disturbance.build("sine", robot.nv, 0.3, 0.2, 0.7, 0.4)
+    plant = TruthPlant(robot, cons, dist, baumgarte=15.0)
+    cs = ConstraintSet(robot, cons)
+    model = robot.model
+    for _ in range(4):
+        q = pin.integrate(model, qa, 0.05 * rng.normal(size=model.nv))
+        v = rng.normal(size=model.nv)
+        tau = rng.normal(size=model.nv) * 3.0
+        t = float(rng.uniform(0, 2))
+        ev = plant.evaluate(t, q, v, tau)
+        terms = cs.compute_all(q, v)
+        np.testing.assert_allclose(plant.arrays.cw.J, terms.J, atol=1e-12)
+        np.testing.assert_allclose(plant.arrays.cw.gamma, terms.gamma, atol=1e-10)
+        np.testing.assert_allclose(ev.phi, terms.phi, atol=1e-14)
+        drift = terms.gamma + 30.0 * (terms.J @ v) + 225.0 * terms.phi
+        data = model.createData()
+        qdd = pin.forwardDynamics(model, data, q, v, tau + dist.torque(t), terms.J, drift)
+        np.testing.assert_allclose(ev.qdd, qdd, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(ev.lam, data.lambda_c, rtol=1e-10, atol=1e-10)
+
+
+def _independent_phi(plant: TruthPlant):
+    """Φ(q) of the plant's constraints by Pinocchio's placements and plain geometry: surface
+    rows by the surface's value, a tool axis's rows as (R b_i)·(u × R a) with u = −∇h, an
+    orientation's as sin θ k of R_dᵀ R = exp(θ [k]×)."""
+    from constrained_control.surfaces import orthonormal_complement
+    from test_surfaces import independent_orientation_rows
+
+    model = plant.robot.model
+    data = model.createData()
+    items = [(model.getFrameId(c.frame), c) for c in plant.constraints]
+
+    def phi(q: np.ndarray) -> np.ndarray:
+        pin.framesForwardKinematics(model, data, q)
+        rows = []
+        for f, c in items:
+            M = data.oMf[f]
+            if c.surface.rotation:
+                rows.append(independent_orientation_rows(c.surface, M.rotation))
+                continue
+            p = M.act(np.asarray(c.offset))
+            rows.append(c.surface.evaluate(p).h)
+            if c.axis is not None:
+                u = -c.surface.evaluate(p).N[0]
+                a = np.asarray(c.axis)
+                b1, b2 = orthonormal_complement(a)
+                x = np.cross(u, M.rotation @ a)
+                rows.append(np.array([(M.rotation @ b1) @ x, (M.rotation @ b2) @ x]))
+        return np.concatenate(rows)
+
+    return phi
+
+
+@pytest.mark.filterwarnings("ignore::constrained_control.control.controller.ChatteringWarning")
+@pytest.mark.parametrize("case", ["axis-plane", "orientation-full"])
+def test_closed_loop_with_rows_of_the_rotation_is_the_physics(case):
+    """A closed loop on the UR5 with a tool point and a tool axis on a plane, and with a tool
+    point on a plane and the whole orientation held: logged states on Φ = 0 (independent
+    geometry), control periods re-integrated independently, the surface row pressing at 5 N
+    and the rows of the rotation at 0 N m (a scalar force goes to the surface rows)."""
+    from constrained_control.experiment import build_experiment
+
+    spec, qa = _spec("plane")
+    example, locked, frame, _ = ARMS["ur5"]
+    from constrained_control import load_robot
+
+    robot = load_robot(example=example, locked_joints=locked)
+    spec["constraint"] = _rotation_case(robot, frame, qa, case)
+    m = 3 if case == "axis-plane" else 4
+    spec["trajectory"]["amplitude"] = [0.05] * (robot.nv - m)
+    exp = build_experiment(Scenario.from_dict(spec))
+    np.testing.assert_array_equal(exp.reference.force.value, [5.0] + [0.0] * (m - 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = exp.run()
+    assert res.status == "ok", res.reason
+    log = res.log
+    phi = _independent_phi(exp.plant)
+    drift = max(float(np.max(np.abs(phi(q)))) for q in log["q"])
+    assert drift <= 1e-10, drift
+    assert np.all(log["lam"][-20:, 0] > 2.0)
+    dt = float(log["t"][1] - log["t"][0])
+    nv = exp.plant.robot.nv
+    for k in (3, len(log["t"]) - 2):
+        rhs = _rhs_with(exp.plant, phi, log["tau"][k], 20.0)
+        y0 = np.concatenate([log["q"][k], log["v"][k]])
+        sol = solve_ivp(rhs, (log["t"][k], log["t"][k] + dt), y0, rtol=1e-12, atol=1e-13)
+        assert sol.success
+        q1, v1 = sol.y[:nv, -1], sol.y[nv:, -1]
+        assert np.max(np.abs(q1 - log["q"][k + 1])) <= 1e-12
+        assert np.max(np.abs(v1 - log["v"][k + 1])) <= 1e-9 * (1 + np.abs(v1).max())
+
+
+def _rhs_with(plant: TruthPlant, phi, tau: np.ndarray, omega_b: float):
+    """(q̇, v̇) as _independent_rhs, with the given Φ(q)."""
+    model = plant.robot.model
+    data = model.createData()
+    dist = plant.disturbance
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        n = model.nv
+        q, v = y[:n], y[n:]
+        h = 1e-6
+        J = np.column_stack([(phi(q + h * e) - phi(q - h * e)) / (2 * h) for e in np.eye(n)])
+        h2 = 1e-4
+        gamma = (phi(q + h2 * v) - 2 * phi(q) + phi(q - h2 * v)) / h2**2
+        drift = gamma + 2 * omega_b * (J @ v) + omega_b**2 * phi(q)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        b = pin.rnea(model, data, q, v, np.zeros(n))
+        p = dist.value + dist.amplitude * math.sin(2 * math.pi * dist.frequency * t + dist.phase)
+        m = J.shape[0]
+        K = np.block([[M, -J.T], [J, np.zeros((m, m))]])
+        sol = np.linalg.solve(K, np.concatenate([tau + p - b, -drift]))
+        return np.concatenate([v, sol[:n]])
+
+    return rhs

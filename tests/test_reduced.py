@@ -221,3 +221,65 @@ def test_automatic_repartition_along_a_motion(two_link):
     fixed = ReducedDynamics(two_link, cs, force_coordinates=first)
     fixed.compute(dyn.project(np.array([-1.2, 1.5])))
     assert fixed.repartitions == []
+
+
+TOOL = (0.03, -0.02, 0.12)
+TOOL_AXIS = (0.2, -0.1, 1.0)
+
+
+def _rotation_constraints(robot, frame, qa, case: str):
+    """The constraints of a case with rows of the frame's rotation (conftest's surfaces)."""
+    from constrained_control import ConstraintSet, FrameConstraint, make_surface
+
+    from conftest import make_tool_surface, tool_frame
+
+    rng = np.random.default_rng(41)
+    p0, R0 = tool_frame(robot, frame, qa, TOOL)
+    a = np.asarray(TOOL_AXIS) / np.linalg.norm(TOOL_AXIS)
+    if case.startswith("axis-"):
+        surface = make_tool_surface(case[5:], p0, R0 @ a, rng)
+        return ConstraintSet(robot, [FrameConstraint(frame, surface, TOOL, TOOL_AXIS)])
+    if case == "orientation-full":
+        o = make_surface("orientation", full=True, rpy=pin.rpy.matrixToRpy(R0))
+    else:
+        o = make_surface("orientation", axis=[1.0, 0.0, 0.0], direction=R0[:, 0])
+    plane = make_tool_surface("plane", p0, R0 @ a, rng)
+    return ConstraintSet(robot, [FrameConstraint(frame, plane, TOOL), FrameConstraint(frame, o)])
+
+
+@pytest.mark.parametrize(
+    "case", ["axis-plane", "axis-sphere", "axis-cylinder", "axis-ellipsoid", "orientation-full"]
+)
+def test_reduced_terms_with_rows_of_the_rotation(arm, case):
+    """A tool axis (on each kind with a normal) or an orientation with a tool point, UR5 and
+    Panda: on the manifold after project; J T2 = 0; Ṫ2 by differences along the manifold;
+    q̈ = T2 ẍ2 + Ṫ2 ẋ2 keeps Φ̈ = 0; Property 3; forward against the full-space KKT solve and
+    Pinocchio's constrained forward dynamics."""
+    robot, frame, qa = arm
+    cs = _rotation_constraints(robot, frame, qa, case)
+    dyn = ReducedDynamics(robot, cs)
+    model = robot.model
+    rng = np.random.default_rng(42)
+    for count, (q, v, xdot2) in enumerate(manifold_points(dyn, qa, seed=43)):
+        if count == 6:
+            break
+        t = dyn.compute(q, v)
+        assert np.max(np.abs(t.constraint.phi)) <= 1e-12
+        assert np.max(np.abs(t.constraint.J @ t.T2)) <= 1e-12 * (1 + np.abs(t.T2).max())
+        h = 1e-5
+        qp, qm = manifold_neighbours(dyn, q, xdot2, h)
+        dT2_fd = (dyn.compute(qp).T2 - dyn.compute(qm).T2) / (2 * h)
+        assert relative_error(t.dT2, dT2_fd) <= 1e-6
+        qdd = t.T2 @ rng.normal(size=dyn.n - dyn.m) + t.dT2 @ xdot2
+        assert np.max(np.abs(t.constraint.J @ qdd + t.constraint.gamma)) <= 1e-10 * (
+            1 + np.abs(qdd).max()
+        )
+        assert skew_residual(dyn, q, xdot2) <= 1e-6
+        tau = rng.normal(size=model.nv) * 5 + t.G
+        fwd = dyn.forward(q, v, tau)
+        kkt = solve_kkt(model, q, v, tau, t.constraint.J, t.constraint.gamma)
+        assert relative_error(fwd.qdd, kkt.qdd) <= 1e-9
+        assert relative_error(fwd.lam, kkt.lam) <= 1e-9
+        data = model.createData()
+        a = pin.forwardDynamics(model, data, q, v, tau, t.constraint.J, t.constraint.gamma)
+        assert relative_error(fwd.qdd, a) <= 1e-9

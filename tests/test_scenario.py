@@ -90,3 +90,39 @@ def test_from_dict(tmp_path):
     assert s.q0[0] == -1.0  # q2 (shoulder, chosen by QR) held, q1 (elbow) solved
     assert s.dynamics.partition.force_names == ["elbow"]
     assert abs(s.constraint.evaluate(s.q0).phi[0]) <= 1e-12
+
+
+def test_tool_point_and_axis_keys_reach_the_constraint():
+    """``offset`` and ``axis`` of a [[constraint]] become the FrameConstraint's tool point and
+    axis; on a cylinder ``axis`` stays the cylinder's and the tool axis is ``tool_axis``."""
+    import pinocchio as pin
+
+    from conftest import ARMS, tool_frame
+
+    example, _, frame, qa = ARMS["ur5"]
+    robot = load_robot(example=example)
+    offset = [0.0, 0.02, 0.1]
+    p0, R0 = tool_frame(robot, frame, qa, offset)
+    z = R0[:, 2]
+    base = {"robot": {"example": "ur5"}, "initial": {"q": qa.tolist()}}
+    plane = {"frame": frame, "surface": "plane", "point": p0.tolist(), "normal": (-z).tolist()}
+    s = Scenario.from_dict({**base, "constraint": [{**plane, "offset": offset, "axis": [0, 0, 2]}]})
+    (c,) = s.constraint.constraints
+    assert c.offset == tuple(offset) and c.axis == (0.0, 0.0, 1.0) and s.constraint.m == 3
+    np.testing.assert_allclose(s.q0, qa, atol=1e-9)  # aligned already: projection stays
+    # the cylinder keeps its own axis; tool_axis is the tool's
+    axis = np.cross(z, [1.0, 0.0, 0.0])
+    cyl = {"frame": frame, "surface": "cylinder", "center": (p0 + 0.3 * z).tolist(),
+           "axis": axis.tolist(), "radius": 0.3, "offset": offset}  # fmt: skip
+    s = Scenario.from_dict({**base, "constraint": [{**cyl, "tool_axis": [0.0, 0.0, 1.0]}]})
+    (c,) = s.constraint.constraints
+    np.testing.assert_allclose(c.surface.axis, axis / np.linalg.norm(axis), atol=1e-15)
+    assert c.axis == (0.0, 0.0, 1.0) and s.constraint.m == 3
+    s = Scenario.from_dict({**base, "constraint": [cyl]})
+    assert s.constraint.constraints[0].axis is None and s.constraint.m == 1
+    # an orientation: its own axis and direction, 2 rows; full: 3 rows
+    rpy = pin.rpy.matrixToRpy(R0).tolist()
+    full = {"frame": frame, "surface": "orientation", "full": True, "rpy": rpy}
+    s = Scenario.from_dict({**base, "constraint": [{**plane, "offset": offset}, full]})
+    assert s.constraint.m == 4 and s.constraint.row_units == ["N", "N m", "N m", "N m"]
+    np.testing.assert_allclose(s.constraint.compute_phi(s.q0), 0.0, atol=1e-12)

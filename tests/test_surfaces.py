@@ -234,3 +234,170 @@ def test_the_same_definition_imported_twice_registers_once():
             "ellipsoid", rows=1, evaluate=sphere.evaluate, keys=sphere.keys,
             params=sphere.params, draw=sphere.draw,
         )  # fmt: skip
+
+
+# ------------------------------------------------------------- what a tool axis needs of a kind
+ONE_ROW_KINDS = [k for k in SURFACE_KINDS if surface_kind(k).rows == 1]
+
+
+@pytest.mark.parametrize("kind", ONE_ROW_KINDS)
+def test_third_derivative_against_differences_of_the_curvature(kind):
+    """∇³h[a, b] (the kind's ``third``, zero for a linear kind) against central differences of
+    the kind's own H = ∇²h b along a; symmetric in (a, b)."""
+    rng = np.random.default_rng(12)
+    surface = surface_through(kind, np.array([0.4, 0.1, 0.3]), rng)
+    for p in random_points(rng, surface, 30):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        T = surface.third(p, a, b)
+        assert T.shape == (1, 3)
+        eps = 1e-6
+        fd = (surface.evaluate(p + eps * a, b).Hpdot - surface.evaluate(p - eps * a, b).Hpdot) / (
+            2 * eps
+        )
+        np.testing.assert_allclose(T, fd, atol=1e-6 * (1 + np.abs(fd).max()))
+        np.testing.assert_allclose(surface.third(p, b, a), T, rtol=1e-12, atol=1e-12)
+        if surface.linear:
+            assert np.all(T == 0.0)
+    assert surface.surface_kind.third is not None or surface.linear, (
+        f"{kind} is curved: give it a third derivative (or the loop differences it)"
+    )
+
+
+def test_central_differences_stand_in_for_a_missing_third_derivative():
+    """The differences the loop uses for a curved kind without ``third`` (step THIRD_STEP),
+    against the analytic third of the sphere and of the example's ellipsoid (measured: median
+    ~1e-10, worst ~4e-10 relative on 200 points around the ellipsoid)."""
+    from constrained_control.surfaces import difference_points, difference_quotient
+
+    rng = np.random.default_rng(13)
+    worst = {}
+    for kind in ("sphere", "ellipsoid"):
+        surface = surface_through(kind, np.array([0.4, 0.1, 0.3]), rng)
+        sk = surface.surface_kind
+        errors = []
+        for p in random_points(rng, surface, 200):
+            a, b = rng.normal(size=3), rng.normal(size=3)
+            pp, pm, hs = np.zeros(3), np.zeros(3), np.zeros(3)
+            Hp, Hm, Ns, T = (np.zeros((3, 3)) for _ in range(4))
+            scale = difference_points(p, a, pp, pm)
+            assert scale == pytest.approx(np.linalg.norm(a))
+            assert sk.evaluate(surface.prm, pp, b, hs, Ns, Hp)
+            assert sk.evaluate(surface.prm, pm, b, hs, Ns, Hm)
+            difference_quotient(Hp, Hm, scale, T)
+            exact = surface.third(p, a, b)[0]
+            errors.append(np.abs(T[0] - exact).max() / np.abs(exact).max())
+        worst[kind] = max(errors)
+        assert np.median(errors) <= 1e-9, (kind, np.median(errors))
+    assert max(worst.values()) <= 2e-8, worst
+    # a = 0: nothing to difference
+    assert difference_points(np.ones(3), np.zeros(3), np.zeros(3), np.zeros(3)) == 0.0
+
+
+# ----------------------------------------------------------------------------- orientation
+def _orientations(rng: np.random.Generator):
+    """An axis form (frame z held along a world direction) and a full form, near R0."""
+    import pinocchio as pin
+
+    R0 = pin.exp3(rng.normal(size=3))
+    a = np.array([0.0, 0.0, 1.0])
+    d = R0 @ pin.exp3(0.3 * rng.normal(size=3)) @ a
+    rpy = pin.rpy.matrixToRpy(R0 @ pin.exp3(0.3 * rng.normal(size=3)))
+    return R0, [make_surface("orientation", axis=a, direction=d),
+                make_surface("orientation", full=True, rpy=rpy)]  # fmt: skip
+
+
+def independent_orientation_rows(surface, R: np.ndarray) -> np.ndarray:
+    """The rows by plain geometry: u × R a along the tool's b1, b2 (axis form), sin θ k of
+    E = R_dᵀ R = exp(θ [k]×) (full form)."""
+    import pinocchio as pin
+
+    from constrained_control.surfaces import orthonormal_complement, rotation_from_rpy
+
+    if surface.full:
+        E = rotation_from_rpy(surface.rpy).T @ R
+        phi = pin.log3(E)
+        theta = np.linalg.norm(phi)
+        return np.sin(theta) * phi / theta
+    b1, b2 = orthonormal_complement(surface.axis)
+    x = np.cross(surface.direction, R @ surface.axis)
+    return np.array([(R @ b1) @ x, (R @ b2) @ x])
+
+
+def test_orientation_rows_match_geometry_and_finite_differences():
+    """h against geometry; W = ∂h/∂θ (R → exp([θ]×) R) and Hw = dW/dt along R(t) = exp(t[ω]×) R
+    against central differences; N = H = 0 (the rows ignore the point); W = the tool's axes at
+    alignment (λ is a torque about them)."""
+    import pinocchio as pin
+
+    from constrained_control.surfaces import rotation_from_rpy
+
+    rng = np.random.default_rng(14)
+    for _ in range(4):
+        R0, surfaces = _orientations(rng)
+        for s in surfaces:
+            assert s.rows == (3 if s.full else 2) and s.rotation
+            for _ in range(5):
+                R = R0 @ pin.exp3(0.2 * rng.normal(size=3))
+                p, pdot, w = rng.normal(size=(3, 3))
+                t = s.evaluate_pose(p, R, pdot, w)
+                np.testing.assert_allclose(t.h, independent_orientation_rows(s, R), atol=1e-12)
+                assert not t.N.any() and not t.Hpdot.any()
+                eps = 1e-6
+                W_fd = np.column_stack([
+                    (s.evaluate_pose(p, pin.exp3(eps * e) @ R).h
+                     - s.evaluate_pose(p, pin.exp3(-eps * e) @ R).h) / (2 * eps)
+                    for e in np.eye(3)
+                ])  # fmt: skip
+                np.testing.assert_allclose(t.W, W_fd, atol=1e-8)
+                Hw_fd = (
+                    s.evaluate_pose(p, pin.exp3(eps * w) @ R).W
+                    - s.evaluate_pose(p, pin.exp3(-eps * w) @ R).W
+                ) / (2 * eps)
+                np.testing.assert_allclose(t.Homega, Hw_fd, atol=1e-8)
+            # at the held orientation: rows zero, gradients the tool's axes
+            if s.full:
+                Rd = rotation_from_rpy(s.rpy)
+                t = s.evaluate_pose(p, Rd)
+                np.testing.assert_allclose(t.h, 0.0, atol=1e-15)
+                np.testing.assert_allclose(t.W, Rd.T, atol=1e-12)  # row i = R_d e_i
+            else:
+                from constrained_control.surfaces import orthonormal_complement, rotation_z_to
+
+                Rd = rotation_z_to(s.direction) @ pin.exp3(
+                    np.array([0.0, 0.0, 0.7])
+                )  # R a = d, a = z
+                np.testing.assert_allclose(Rd @ s.axis, s.direction, atol=1e-12)
+                t = s.evaluate_pose(p, Rd)
+                np.testing.assert_allclose(t.h, 0.0, atol=1e-12)
+                b1, b2 = orthonormal_complement(s.axis)
+                np.testing.assert_allclose(t.W, np.vstack([Rd @ b1, Rd @ b2]), atol=1e-12)
+            assert s.draw(np.zeros(3)), "a kind must draw something"
+
+
+def test_orientation_keys_and_starts_are_checked():
+    with pytest.raises(InvalidConstraint, match="full = true needs rpy"):
+        make_surface("orientation", full=True)
+    with pytest.raises(InvalidConstraint, match="rpy is the rotation held with full = true"):
+        make_surface("orientation", axis=[0, 0, 1], direction=[1, 0, 0], rpy=[0, 0, 0])
+    with pytest.raises(InvalidConstraint, match="drop direction and axis"):
+        make_surface("orientation", full=True, rpy=[0, 0, 0], axis=[0, 0, 1])
+    with pytest.raises(InvalidConstraint, match=r"needs axis \(a frame axis\) and direction"):
+        make_surface("orientation", axis=[0, 0, 1])
+    with pytest.raises(InvalidConstraint, match="key 'direction': the direction is the zero"):
+        make_surface("orientation", axis=[0, 0, 1], direction=[0, 0, 0])
+    with pytest.raises(InvalidConstraint, match="depend on the frame's rotation"):
+        make_surface("orientation", axis=[0, 0, 1], direction=[1, 0, 0]).evaluate(np.zeros(3))
+    s = make_surface("orientation", axis=[0, 0, 1], direction=[0, 0, -1])
+    assert s.check_start(np.zeros(3), np.diag([1.0, -1.0, -1.0])) is None  # z along −z: held
+    assert "180 degrees" in s.check_start(np.zeros(3), np.eye(3))
+    f = make_surface("orientation", full=True, rpy=[0.0, 0.0, 0.0])
+    assert f.check_start(np.zeros(3), np.eye(3)) is None
+    assert "rotated by 100 degrees" in f.check_start(
+        np.zeros(3), np.array([[1, 0, 0], [0, np.cos(1.745), -np.sin(1.745)],
+                               [0, np.sin(1.745), np.cos(1.745)]])
+    )  # fmt: skip
+    sphere = surface_kind("sphere")
+    with pytest.raises(InvalidConstraint, match="takes no third"):
+        register_surface("o2", rows=2, evaluate=sphere.evaluate, keys=sphere.keys,
+                         params=sphere.params, draw=sphere.draw, rotation=True,
+                         third=sphere.third, check=False)  # fmt: skip

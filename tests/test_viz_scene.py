@@ -161,3 +161,48 @@ def load_scenario_two_link():
     from constrained_control.scenario import load_scenario
 
     return load_scenario(ROBOTS / "two_link" / "paper.toml")
+
+
+def test_tool_point_and_axis_are_drawn_where_they_are():
+    """The tool point is a ball at the constrained point, a rod joins it to the frame origin
+    (offset), and a short rod leaves it along the world tool axis R a; all move with q."""
+    from constrained_control.viz.scene import TOOL_AXIS_LENGTH
+
+    from conftest import make_tool_surface, tool_frame
+
+    example, locked, frame, qa = ARMS["ur5"]
+    robot = load_robot(example=example, locked_joints=locked)
+    offset, axis = (0.02, -0.01, 0.1), (0.0, 0.0, 1.0)
+    p0, R0 = tool_frame(robot, frame, qa, offset)
+    surface = make_tool_surface("plane", p0, R0[:, 2], np.random.default_rng(3))
+    c = FrameConstraint(frame, surface, offset, axis)
+    cs = ConstraintSet(robot, [c])
+    dyn = ReducedDynamics(robot, cs)
+    scene = TaskScene(robot, dyn, [c], dyn.project(qa))
+    vis = static_visualizer()
+    scene.draw(vis)
+    for part in ("point", "shank", "axis"):
+        assert _recorded(vis, f"meshcat/task/tool/0/{part}"), part
+    rng = np.random.default_rng(4)
+    for q in (scene.q0, pin.integrate(robot.model, qa, 0.2 * rng.normal(size=6))):
+        T = scene.tool_transforms(q)
+        assert set(T) == {"task/tool/0/point", "task/tool/0/shank", "task/tool/0/axis"}
+        p, R = tool_frame(robot, frame, q, offset)
+        origin = frame_position(robot, frame, q)
+        np.testing.assert_allclose(T["task/tool/0/point"][:3, 3], p, atol=1e-12)
+        shank = T["task/tool/0/shank"]  # a unit y-cylinder: its y column spans the rod
+        np.testing.assert_allclose(shank[:3, 1], p - origin, atol=1e-12)
+        np.testing.assert_allclose(shank[:3, 3], 0.5 * (p + origin), atol=1e-12)
+        rod = T["task/tool/0/axis"]
+        np.testing.assert_allclose(rod[:3, 1], TOOL_AXIS_LENGTH * R[:, 2], atol=1e-12)
+        np.testing.assert_allclose(rod[:3, 3], p + 0.5 * TOOL_AXIS_LENGTH * R[:, 2], atol=1e-12)
+        assert set(T) <= set(scene.state_transforms(q, None, None))
+    texts = [item["text"] for item in scene.legend()]
+    assert f"tool point and axis of {c.label}" in texts
+    # without an offset or an axis: only the ball, at the frame's origin
+    bare = FrameConstraint(frame, make_surface("plane", frame_position(robot, frame, qa), rng))
+    cs2 = ConstraintSet(robot, [bare])
+    scene2 = TaskScene(robot, ReducedDynamics(robot, cs2), [bare], qa)
+    T2 = scene2.tool_transforms(qa)
+    assert set(T2) == {"task/tool/0/point"}
+    np.testing.assert_allclose(T2["task/tool/0/point"][:3, 3], frame_position(robot, frame, qa))

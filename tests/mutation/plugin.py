@@ -1,8 +1,11 @@
 """pytest plugin that plants one registry mutant before the tests run.
 
 ``CC_MUTANT=kind:<name>:flip:<row>`` negates one row of a registered surface kind (its
-distance, gradient and curvature together); ``CC_MUTANT=kind:<name>:curvature`` drops the
-kind's curvature term H (the second derivative along ṗ, which makes γ = J̇ v). The kind is
+distance, gradient and curvature together: h, N, H, and W, Hw for a kind of the frame's
+rotation); ``CC_MUTANT=kind:<name>:curvature`` drops the kind's curvature term H (the second
+derivative along ṗ, which makes γ = J̇ v; Hw, the rate of the rotation gradient, for a kind of
+the rotation); ``CC_MUTANT=kind:<name>:third`` makes the kind's registered third derivative
+∇³h[a, b] zero (what a tool axis's γ needs). The kind is
 re-registered in place (``replace=True``), so every stage that reads the registry — the
 readable classes and the generated closed loop alike — sees the mistake. Source mutants (T2,
 Ṫ2, C2*, τ22 ...) are planted by run.py in a copy of the sources instead, and this plugin only
@@ -21,21 +24,42 @@ import pytest
 
 
 def mutate_kind(name: str, mode: str, row: int = 0) -> Any:
-    """Re-register surface kind ``name`` with ``mode`` = "flip" (row ``row`` negated) or
-    "curvature" (H set to zero); returns the original kind (for :func:`restore_kind`)."""
-    from constrained_control.surfaces import register_surface, surface_kind
+    """Re-register surface kind ``name`` with ``mode`` = "flip" (row ``row`` negated),
+    "curvature" (H, or Hw for a kind of the rotation, set to zero) or "third" (its third
+    derivative zero); returns the original kind (for :func:`restore_kind`)."""
+    from constrained_control.surfaces import surface_kind
 
     kind = surface_kind(name)
     evaluate = kind.evaluate
-    if mode == "flip":
-        if not 0 <= row < kind.rows:
-            raise ValueError(f"{name} has {kind.rows} rows, no row {row}")
+    third = kind.third
+    if mode == "flip" and not 0 <= row < kind.rows:
+        raise ValueError(f"{name} has {kind.rows} rows, no row {row}")
+    if mode == "flip" and kind.rotation:
+
+        def mutant(prm, p, R, pdot, omega, h, N, W, H, Hw):  # type: ignore[no-untyped-def]
+            ok = evaluate(prm, p, R, pdot, omega, h, N, W, H, Hw)
+            h[row] = -h[row]
+            N[row, :] = -N[row, :]
+            W[row, :] = -W[row, :]
+            H[row, :] = -H[row, :]
+            Hw[row, :] = -Hw[row, :]
+            return ok
+
+    elif mode == "flip":
 
         def mutant(prm: Any, p: Any, pdot: Any, h: Any, N: Any, H: Any) -> Any:
             ok = evaluate(prm, p, pdot, h, N, H)
             h[row] = -h[row]
             N[row, :] = -N[row, :]
             H[row, :] = -H[row, :]
+            return ok
+
+    elif mode == "curvature" and kind.rotation:
+
+        def mutant(prm, p, R, pdot, omega, h, N, W, H, Hw):  # type: ignore[no-untyped-def]
+            ok = evaluate(prm, p, R, pdot, omega, h, N, W, H, Hw)
+            H[:, :] = 0.0
+            Hw[:, :] = 0.0
             return ok
 
     elif mode == "curvature":
@@ -45,12 +69,32 @@ def mutate_kind(name: str, mode: str, row: int = 0) -> Any:
             H[:, :] = 0.0
             return ok
 
+    elif mode == "third":
+        if third is None:
+            raise ValueError(f"{name} registers no third derivative")
+        mutant = evaluate
+
+        def zero(prm: Any, p: Any, a: Any, b: Any, T: Any) -> Any:
+            ok = third(prm, p, a, b, T)
+            T[:, :] = 0.0
+            return ok
+
+        third = zero if not hasattr(kind.third, "py_func") else _jit(zero)
     else:
         raise ValueError(f"unknown mutation mode {mode!r}")
+    if mutant is not evaluate and hasattr(evaluate, "py_func"):
+        mutant = _jit(mutant)
+    _register(kind, mutant, third)
+    return kind
+
+
+def _register(kind: Any, evaluate: Any, third: Any) -> None:
+    from constrained_control.surfaces import register_surface
+
     register_surface(
-        name,
+        kind.name,
         rows=kind.rows,
-        evaluate=mutant if not hasattr(evaluate, "py_func") else _jit(mutant),
+        evaluate=evaluate,
         keys=kind.keys,
         params=kind.params,
         draw=kind.draw,
@@ -58,8 +102,11 @@ def mutate_kind(name: str, mode: str, row: int = 0) -> Any:
         singular=kind.singular,
         replace=True,
         check=False,
+        rotation=kind.rotation,
+        third=third,
+        row_count=kind.row_count,
+        check_start=kind.check_start,
     )
-    return kind
 
 
 def _jit(fn: Any) -> Any:
@@ -70,20 +117,7 @@ def _jit(fn: Any) -> Any:
 
 def restore_kind(kind: Any) -> None:
     """Register ``kind`` (as returned by :func:`mutate_kind`) again, unmutated."""
-    from constrained_control.surfaces import register_surface
-
-    register_surface(
-        kind.name,
-        rows=kind.rows,
-        evaluate=kind.evaluate,
-        keys=kind.keys,
-        params=kind.params,
-        draw=kind.draw,
-        linear=kind.linear,
-        singular=kind.singular,
-        replace=True,
-        check=False,
-    )
+    _register(kind, kind.evaluate, kind.third)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

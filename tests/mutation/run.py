@@ -12,8 +12,13 @@ Mutants:
   dropped (H = 0, so γ = J̇ v loses the surface's second derivative). For a linear kind H is
   identically zero and the second mutant is *equivalent* (no program can tell them apart);
   the check confirms H = 0 on random samples and lists it as such;
+- for every kind that registers a third derivative ∇³h[a, b] (sphere, cylinder, the example's
+  ellipsoid): that derivative made zero (a tool axis's γ and J̇ lose it);
 - in a copy of the sources: a 0.1 % perturbation of each of T2, Ṫ2, C2*, τ22 (the paper's
-  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, Baumgarte's sign).
+  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, Baumgarte's sign); the
+  rows of a tool axis (the sign of their rotation gradient, their third-derivative term, their
+  rate term n × (ω × s)), the orientation rows' rate ((ω × s) × d) and the central differences
+  standing in for a missing third derivative (their step).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (the compiled functions run as Python: the same
 source, no compilation per mutant), first unmutated (they must pass), then once per mutant
@@ -128,6 +133,41 @@ SOURCE_MUTANTS = [
         new="integral[i] + (lam[i] - lam_d[i]) * dt",
     ),
     Mutant(
+        "axis-sign",
+        "the tool axis rows' rotation gradient W = s × n instead of n × s",
+        path="constrained_control/constraint.py",
+        old="x0, x1, x2 = _cross(n0, n1, n2, s0, s1, s2)",
+        new="x0, x1, x2 = _cross(s0, s1, s2, n0, n1, n2)",
+    ),
+    Mutant(
+        "axis-third",
+        "the tool axis rows' H without the third derivative ∇³h[ṗ, s]",
+        path="constrained_control/constraint.py",
+        old="cw.H[row, i] = -(cw.third[r, i] + hs[i, 0]",
+        new="cw.H[row, i] = -(0.0 * cw.third[r, i] + hs[i, 0]",
+    ),
+    Mutant(
+        "axis-rate",
+        "the tool axis rows' Hw without n × (ω × s)",
+        path="constrained_control/constraint.py",
+        old="y0 + z0, y1 + z1, y2 + z2",
+        new="y0, y1, y2",
+    ),
+    Mutant(
+        "orientation-rate",
+        "the orientation rows' Hw = d × (ω × s) instead of (ω × s) × d",
+        path="constrained_control/surfaces.py",
+        old="y0, y1, y2 = cross3(o0, o1, o2, d0, d1, d2)",
+        new="y0, y1, y2 = cross3(d0, d1, d2, o0, o1, o2)",
+    ),
+    Mutant(
+        "third-differences",
+        "the central differences standing in for ∇³h divided by δ instead of 2δ",
+        path="constrained_control/surfaces.py",
+        old="c = scale / (2.0 * THIRD_STEP)",
+        new="c = scale / THIRD_STEP",
+    ),
+    Mutant(
         "baumgarte",
         "Baumgarte's position term with the wrong sign (γ_B = γ + 2ω J v − ω² Φ)",
         path="constrained_control/simulation/plant.py",
@@ -180,11 +220,21 @@ def registry_mutants() -> list[Mutant]:
         out.append(
             Mutant(
                 f"{kind.name}:curvature",
-                f"{kind.name}: curvature term H dropped (γ loses the surface's curvature)",
+                f"{kind.name}: curvature term H dropped (γ loses the surface's curvature)"
+                if not kind.rotation
+                else f"{kind.name}: rate Hw of the rotation gradient dropped",
                 kind=f"kind:{kind.name}:curvature",
                 equivalent=equivalent,
             )
         )
+        if kind.third is not None:
+            out.append(
+                Mutant(
+                    f"{kind.name}:third",
+                    f"{kind.name}: third derivative ∇³h[a, b] zero (a tool axis's γ loses it)",
+                    kind=f"kind:{kind.name}:third",
+                )
+            )
     return out
 
 
