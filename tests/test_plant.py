@@ -276,7 +276,7 @@ def test_closed_loop_with_rows_of_the_rotation_is_the_physics(case):
     log = res.log
     phi = _independent_phi(exp.plant)
     drift = max(float(np.max(np.abs(phi(q)))) for q in log["q"])
-    assert drift <= 1e-10, drift
+    assert drift <= 1e-11, drift  # measured: ~4e-14 (axis), ~8e-15 (orientation)
     assert np.all(log["lam"][-20:, 0] > 2.0)
     dt = float(log["t"][1] - log["t"][0])
     nv = exp.plant.robot.nv
@@ -286,6 +286,7 @@ def test_closed_loop_with_rows_of_the_rotation_is_the_physics(case):
         sol = solve_ivp(rhs, (log["t"][k], log["t"][k] + dt), y0, rtol=1e-12, atol=1e-13)
         assert sol.success
         q1, v1 = sol.y[:nv, -1], sol.y[nv:, -1]
+        # measured: ~1e-14 rad and ~1e-11 rad/s
         assert np.max(np.abs(q1 - log["q"][k + 1])) <= 1e-12
         assert np.max(np.abs(v1 - log["v"][k + 1])) <= 1e-9 * (1 + np.abs(v1).max())
 

@@ -42,7 +42,7 @@ derivative of h. A kind may register it as an optional compiled function::
 that registers none gets central differences of its own ``evaluate`` instead
 (:func:`difference_points`, :func:`difference_quotient`: H at p ± δ â with δ =
 :data:`THIRD_STEP`; measured on the example's ellipsoid against its analytic ``third``: a
-relative error ~1e-9, tests/test_surfaces.py).
+relative error of ~1e-10 (median) to ~4e-10 (worst of 200 points), tests/test_surfaces.py).
 
 **Rows that depend on the frame's rotation** (``rotation=True``, the built-in ``orientation``):
 ``evaluate`` then also gets the frame's rotation R (3, 3) and angular velocity ω (3,) [rad/s]
