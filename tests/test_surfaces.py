@@ -93,6 +93,63 @@ def test_drawing_lies_on_the_surface_with_unit_normals(kind):
             np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-9)
 
 
+# ------------------------------------------------------------- what a tool axis needs of a kind
+ONE_ROW_KINDS = [k for k in SURFACE_KINDS if surface_kind(k).rows == 1]
+
+
+@pytest.mark.parametrize("kind", ONE_ROW_KINDS)
+def test_third_derivative_against_differences_of_the_curvature(kind):
+    """∇³h[a, b] (the kind's ``third``, zero for a linear kind) against central differences of
+    the kind's own H = ∇²h b along a; symmetric in (a, b)."""
+    rng = np.random.default_rng(12)
+    surface = surface_through(kind, np.array([0.4, 0.1, 0.3]), rng)
+    for p in random_points(rng, surface, 30):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        T = surface.third(p, a, b)
+        assert T.shape == (1, 3)
+        eps = 1e-6
+        fd = (surface.evaluate(p + eps * a, b).Hpdot - surface.evaluate(p - eps * a, b).Hpdot) / (
+            2 * eps
+        )
+        np.testing.assert_allclose(T, fd, atol=1e-6 * (1 + np.abs(fd).max()))
+        np.testing.assert_allclose(surface.third(p, b, a), T, rtol=1e-12, atol=1e-12)
+        if surface.linear:
+            assert np.all(T == 0.0)
+    assert surface.surface_kind.third is not None or surface.linear, (
+        f"{kind} is curved: give it a third derivative (or the loop differences it)"
+    )
+
+
+def test_central_differences_stand_in_for_a_missing_third_derivative():
+    """The differences the loop uses for a curved kind without ``third`` (step THIRD_STEP),
+    against the analytic third of the sphere and of the example's ellipsoid (measured: median
+    ~1e-10, worst ~4e-10 relative on 200 points around the ellipsoid)."""
+    from constrained_control.surfaces import difference_points, difference_quotient
+
+    rng = np.random.default_rng(13)
+    worst = {}
+    for kind in ("sphere", "ellipsoid"):
+        surface = surface_through(kind, np.array([0.4, 0.1, 0.3]), rng)
+        sk = surface.surface_kind
+        errors = []
+        for p in random_points(rng, surface, 200):
+            a, b = rng.normal(size=3), rng.normal(size=3)
+            pp, pm, hs = np.zeros(3), np.zeros(3), np.zeros(3)
+            Hp, Hm, Ns, T = (np.zeros((3, 3)) for _ in range(4))
+            scale = difference_points(p, a, pp, pm)
+            assert scale == pytest.approx(np.linalg.norm(a))
+            assert sk.evaluate(surface.prm, pp, b, hs, Ns, Hp)
+            assert sk.evaluate(surface.prm, pm, b, hs, Ns, Hm)
+            difference_quotient(Hp, Hm, scale, T)
+            exact = surface.third(p, a, b)[0]
+            errors.append(np.abs(T[0] - exact).max() / np.abs(exact).max())
+        worst[kind] = max(errors)
+        assert np.median(errors) <= 1e-9, (kind, np.median(errors))
+    assert max(worst.values()) <= 2e-8, worst
+    # a = 0: nothing to difference
+    assert difference_points(np.ones(3), np.zeros(3), np.zeros(3), np.zeros(3)) == 0.0
+
+
 def test_signs_point_outward():
     """Positive outside, negative inside: the multiplier of a pushing surface is positive."""
     s = make_surface("sphere", center=[0, 0, 0], radius=0.5)
@@ -234,63 +291,6 @@ def test_the_same_definition_imported_twice_registers_once():
             "ellipsoid", rows=1, evaluate=sphere.evaluate, keys=sphere.keys,
             params=sphere.params, draw=sphere.draw,
         )  # fmt: skip
-
-
-# ------------------------------------------------------------- what a tool axis needs of a kind
-ONE_ROW_KINDS = [k for k in SURFACE_KINDS if surface_kind(k).rows == 1]
-
-
-@pytest.mark.parametrize("kind", ONE_ROW_KINDS)
-def test_third_derivative_against_differences_of_the_curvature(kind):
-    """∇³h[a, b] (the kind's ``third``, zero for a linear kind) against central differences of
-    the kind's own H = ∇²h b along a; symmetric in (a, b)."""
-    rng = np.random.default_rng(12)
-    surface = surface_through(kind, np.array([0.4, 0.1, 0.3]), rng)
-    for p in random_points(rng, surface, 30):
-        a, b = rng.normal(size=3), rng.normal(size=3)
-        T = surface.third(p, a, b)
-        assert T.shape == (1, 3)
-        eps = 1e-6
-        fd = (surface.evaluate(p + eps * a, b).Hpdot - surface.evaluate(p - eps * a, b).Hpdot) / (
-            2 * eps
-        )
-        np.testing.assert_allclose(T, fd, atol=1e-6 * (1 + np.abs(fd).max()))
-        np.testing.assert_allclose(surface.third(p, b, a), T, rtol=1e-12, atol=1e-12)
-        if surface.linear:
-            assert np.all(T == 0.0)
-    assert surface.surface_kind.third is not None or surface.linear, (
-        f"{kind} is curved: give it a third derivative (or the loop differences it)"
-    )
-
-
-def test_central_differences_stand_in_for_a_missing_third_derivative():
-    """The differences the loop uses for a curved kind without ``third`` (step THIRD_STEP),
-    against the analytic third of the sphere and of the example's ellipsoid (measured: median
-    ~1e-10, worst ~4e-10 relative on 200 points around the ellipsoid)."""
-    from constrained_control.surfaces import difference_points, difference_quotient
-
-    rng = np.random.default_rng(13)
-    worst = {}
-    for kind in ("sphere", "ellipsoid"):
-        surface = surface_through(kind, np.array([0.4, 0.1, 0.3]), rng)
-        sk = surface.surface_kind
-        errors = []
-        for p in random_points(rng, surface, 200):
-            a, b = rng.normal(size=3), rng.normal(size=3)
-            pp, pm, hs = np.zeros(3), np.zeros(3), np.zeros(3)
-            Hp, Hm, Ns, T = (np.zeros((3, 3)) for _ in range(4))
-            scale = difference_points(p, a, pp, pm)
-            assert scale == pytest.approx(np.linalg.norm(a))
-            assert sk.evaluate(surface.prm, pp, b, hs, Ns, Hp)
-            assert sk.evaluate(surface.prm, pm, b, hs, Ns, Hm)
-            difference_quotient(Hp, Hm, scale, T)
-            exact = surface.third(p, a, b)[0]
-            errors.append(np.abs(T[0] - exact).max() / np.abs(exact).max())
-        worst[kind] = max(errors)
-        assert np.median(errors) <= 1e-9, (kind, np.median(errors))
-    assert max(worst.values()) <= 2e-8, worst
-    # a = 0: nothing to difference
-    assert difference_points(np.ones(3), np.zeros(3), np.zeros(3), np.zeros(3)) == 0.0
 
 
 # ----------------------------------------------------------------------------- orientation
