@@ -15,10 +15,11 @@ Mutants:
 - for every kind that registers a third derivative ∇³h[a, b] (sphere, cylinder, the example's
   ellipsoid): that derivative made zero (a tool axis's γ and J̇ lose it);
 - in a copy of the sources: a 0.1 % perturbation of each of T2, Ṫ2, C2*, τ22 (the paper's
-  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, Baumgarte's sign); the
-  rows of a tool axis (the sign of their rotation gradient, their third-derivative term, their
-  rate term n × (ω × s)), the orientation rows' rate ((ω × s) × d) and the central differences
-  standing in for a missing third derivative (their step).
+  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, the Cholesky factor
+  of the KKT solve, Baumgarte's sign); the rows of a tool axis (the sign of their rotation
+  gradient, their third-derivative term, their rate term n × (ω × s)), the orientation rows'
+  rate ((ω × s) × d) and the central differences standing in for a missing third derivative
+  (their step).
 
 The tests run with ``NUMBA_DISABLE_JIT=1`` (the compiled functions run as Python: the same
 source, no compilation per mutant), first unmutated (they must pass), then once per mutant
@@ -166,6 +167,13 @@ SOURCE_MUTANTS = [
         path="constrained_control/surfaces.py",
         old="c = scale / (2.0 * THIRD_STEP)",
         new="c = scale / THIRD_STEP",
+    ),
+    Mutant(
+        "cholesky",
+        "the small Cholesky factor (truth plant's KKT solve, reduced forward) off by 0.05 %",
+        path="constrained_control/linalg.py",
+        old="L[j, j] = math.sqrt(s)",
+        new="L[j, j] = math.sqrt(1.001 * s)",
     ),
     Mutant(
         "baumgarte",
