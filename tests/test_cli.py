@@ -213,6 +213,18 @@ TOOL_INPUTS = [
         ["[[constraint]] #1", "full = true needs rpy"],
         id="orientation_without_rpy",
     ),
+    pytest.param(
+        '[[constraint]]\nframe = "tool0"\nsurface = "orientation"\naxis = [0.0, 0.0, 1.0]\n'
+        "direction = [0.0, 0.0, 0.0]\n",
+        ["[[constraint]] #1", "'direction'", "zero vector"],
+        id="orientation_direction_zero",
+    ),
+    pytest.param(
+        '[[constraint]]\nframe = "tool0"\nsurface = "orientation"\naxis = [0.0, 0.0, 1.0]\n'
+        "direction = [0.0, 0.0, -1.0]\noffset = [0.0, 0.0, 0.1]\n",
+        ["[[constraint]] #1", "'offset'", "no tool point changes"],
+        id="orientation_with_offset",
+    ),
 ]  # fmt: skip
 
 
@@ -249,3 +261,4 @@ def test_inspect_reports_the_tool_point_and_axis(tmp_path: Path) -> None:
     assert report["phi_max"] < 1e-12 and report["kkt_lambda_error"] < 1e-9
     text = run_cli("inspect", str(spec), timeout=300.0).stdout
     assert "tool0: plane axis[0] [N m]" in text and "[N, N m, N m] at rest" in text
+    assert "(m; dimensionless rotation rows)" in text

@@ -420,12 +420,37 @@ def test_simulate_names_the_constraint_rows_in_the_force_figure(
 
     seen: list[object] = []
 
-    def capture(log, joint_names, position_names, title="", row_labels=None):
-        seen.append(row_labels)
+    def capture(log, joint_names, position_names, title="", row_labels=None, *, row_units=None):
+        seen.append((row_labels, row_units))
         return []
 
     monkeypatch.setattr(writer, "figure_writers", capture)
     args = ["simulate", str(CONSTANT), "--out", str(tmp_path), "--duration", "0.05", "--quiet"]
     code = main(args)
     assert code == 0
-    assert seen == [["tip: cylinder"]]
+    assert seen == [(["tip: cylinder"], ["N"])]
+
+
+def test_simulate_with_a_tool_axis_reports_moments_apart(tmp_path: Path) -> None:
+    """The shipped Panda wipe with the hand's z axis held normal to the table (3 rows): the run
+    writes the axis rows' errors as moments [N m], the force error over the plane's row alone
+    (both against the log), and the tool-axis angle as the task orientation error."""
+    from constrained_control.cli import main
+
+    text = (REPO / "robots" / "panda_wipe.toml").read_text(encoding="utf-8")
+    text, n = re.subn(r"(?m)^normal = \[0.0, 0.0, 1.0\]$", "\\g<0>\naxis = [0.0, 0.0, 1.0]", text)
+    assert n == 1
+    spec = tmp_path / "wipe_axis.toml"
+    spec.write_text(text, encoding="utf-8")
+    out = tmp_path / "run"
+    assert main(["simulate", str(spec), "--out", str(out), "--duration", "0.05", "--quiet"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    log = load_log(out / "log.npz")
+    err = log["lam"] - log["lam_d"]
+    assert err.shape[1] == 3
+    fin = slice(int(np.floor(0.8 * err.shape[0])), err.shape[0])
+    assert metrics["force_error_final"] == pytest.approx(np.abs(err[fin, 0]).max(), rel=1e-12)
+    moment = np.linalg.norm(err[:, 1:], axis=1)
+    assert metrics["moment_error_final"] == pytest.approx(moment[fin].max(), rel=1e-12)
+    assert metrics["moment_error_rms"] == pytest.approx(np.sqrt(np.mean(moment**2)), rel=1e-12)
+    assert 0.0 <= metrics["task_orientation_error_max"] < 1e-3  # held along the normal

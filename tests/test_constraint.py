@@ -318,6 +318,9 @@ def test_axis_and_rows_refuse_bad_pieces():
     o = make("orientation", axis=[0, 0, 1], direction=[1, 0, 0])
     with pytest.raises(InvalidConstraint, match="holds the frame's rotation itself"):
         FrameConstraint("tool0", o, (0, 0, 0), (0, 0, 1))
+    with pytest.raises(InvalidConstraint, match="no tool point changes; drop the offset"):
+        FrameConstraint("tool0", o, (0.0, 0.0, 0.1))
+    assert FrameConstraint("tool0", o, (0.0, 0.0, 0.0)).rows == 2
 
 
 def test_start_with_the_axis_pointing_away_is_refused():

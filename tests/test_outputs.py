@@ -604,3 +604,44 @@ def test_budget_rk_stages_and_log_limits_are_the_documented_ones() -> None:
     assert check_run_budget(most / 1000.0, 1000.0, integrator="scipy", nv=2, p=1, m=1).ticks == most
     with pytest.raises(RunSizeError, match="a log of"):
         check_run_budget((most + 1) / 1000.0, 1000.0, integrator="scipy", nv=2, p=1, m=1)
+
+
+# --------------------------------------------------------------- forces and moments apart
+def test_rows_in_newton_metres_are_moments_not_forces(tmp_path: Path) -> None:
+    """A tool axis's rows (λ in N m) stay out of the force errors [N] and give the moment
+    errors [N m]; each checked against the norm of its own rows, computed here."""
+    from constrained_control.errors import ConstrainedControlError
+    from constrained_control.outputs import compute_metrics
+
+    n = 50
+    rng = np.random.default_rng(9)
+    res = fake_result(n=n)
+    res.log["lam"] = rng.normal(size=(n, 3))
+    res.log["lam_d"] = np.column_stack([np.full(n, 15.0), np.zeros(n), np.zeros(n)])
+    res.log["phi"] = np.zeros((n, 3))
+    err = res.log["lam"] - res.log["lam_d"]
+    fin = slice(int(0.8 * n), n)
+    units = ["N", "N m", "N m"]
+    m = compute_metrics(res, JOINTS, units)
+    force, moment = np.abs(err[:, 0]), np.hypot(err[:, 1], err[:, 2])
+    assert m["force_error_rms"] == pytest.approx(np.sqrt(np.mean(force**2)), rel=1e-12)
+    assert m["force_error_final"] == pytest.approx(force[fin].max(), rel=1e-12)
+    assert m["moment_error_rms"] == pytest.approx(np.sqrt(np.mean(moment**2)), rel=1e-12)
+    assert m["moment_error_final"] == pytest.approx(moment[fin].max(), rel=1e-12)
+    # without units (or all in N) every row is a force, and there is no moment error
+    every = compute_metrics(res, JOINTS)
+    total = np.linalg.norm(err, axis=1)
+    assert every["force_error_rms"] == pytest.approx(np.sqrt(np.mean(total**2)), rel=1e-12)
+    assert "moment_error_rms" not in every
+    assert compute_metrics(res, JOINTS, ["N"] * 3) == every
+    # an orientation alone: no force rows, a zero force error
+    only = compute_metrics(res, JOINTS, ["N m"] * 3)
+    assert only["force_error_rms"] == 0.0 and only["moment_error_rms"] > 0.0
+    with pytest.raises(ConstrainedControlError, match="one per row"):
+        compute_metrics(res, JOINTS, ["N", "N m"])
+    written = write_run(
+        tmp_path / "run", res, joint_names=JOINTS, position_names=POSITIONS, figures=False,
+        row_units=units,
+    )  # fmt: skip
+    assert written["moment_error_final"] == m["moment_error_final"]
+    assert written["force_error_final"] == m["force_error_final"]

@@ -150,3 +150,20 @@ def test_write_figures_saves_every_figure(tmp_path: Path) -> None:
     for p in paths:
         data = p.read_bytes()
         assert len(data) > 1000 and data.startswith(PNG_SIGNATURE)
+
+
+def test_rows_in_newton_metres_are_marked_in_the_force_figure() -> None:
+    """A tool axis's rows (λ in N m) beside a force row: each legend entry says its unit."""
+    log = synthetic_log(spike=False)
+    units = ["N", "N m"]
+    fig = build_figures(log, ["j1", "j2"], ["a", "b"], row_labels=LABELS, row_units=units)
+    (ax,) = fig["fig4_force_error.png"].axes
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert texts == [f"{LABELS[0]} [N]", f"{LABELS[1]} [N m]"]
+    assert ax.get_ylabel() == "lambda - lambda_d [N, N m]"
+    (plain,) = build_figures(log, ["j1", "j2"], ["a", "b"], row_labels=LABELS)[
+        "fig4_force_error.png"
+    ].axes
+    assert plain.get_ylabel() == "lambda - lambda_d [N]"
+    with pytest.raises(ConstrainedControlError, match="row_units has 1 units for 2"):
+        build_figures(log, ["j1", "j2"], ["a", "b"], row_units=["N"])

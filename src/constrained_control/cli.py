@@ -197,6 +197,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 extra_files={"replay.html": replay},
                 interrupted=signals.while_writing,
                 row_labels=exp.scenario.constraint.row_labels,
+                row_units=exp.scenario.constraint.row_units,
             )
         except OutputError as exc:
             if exc.metrics:
@@ -324,6 +325,8 @@ def _metrics_table(m: dict[str, object]) -> str:
         ("position_error_final", "rad"),
         ("force_error_rms", "N"),
         ("force_error_final", "N"),
+        ("moment_error_rms", "N m"),
+        ("moment_error_final", "N m"),
         ("constraint_violation_max", "m"),
         ("torque_total_variation_sum", "N m"),
         ("chattering_time", "s"),
@@ -340,6 +343,8 @@ def _metrics_table(m: dict[str, object]) -> str:
             keys.insert(keys.index(("force_error_rms", "N")), (key, unit))
     lines = []
     for key, unit in keys:
+        if key.startswith("moment_") and key not in m:  # no rows of the rotation
+            continue
         val = m.get(key)
         text = f"{val:.4g}" if isinstance(val, float) else str(val)
         lines.append(f"  {key:28s} {text:>12s} {unit}")

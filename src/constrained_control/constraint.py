@@ -612,7 +612,8 @@ class FrameConstraint:
 
     Raises:
         InvalidConstraint: A surface that is not a :class:`Surface`, an offset or axis that is
-            not 3 finite numbers, a zero axis, or an axis on a surface with no single normal.
+            not 3 finite numbers, a zero axis, an axis on a surface with no single normal, or an
+            offset on a kind of the frame's rotation (``orientation``).
     """
 
     frame: str
@@ -627,6 +628,11 @@ class FrameConstraint:
                 f"or make_surface(kind, ...)), got {type(self.surface).__name__}"
             )
         object.__setattr__(self, "offset", _three(self.frame, "offset", self.offset, "[m]"))
+        if self.surface.rotation and any(self.offset):
+            raise InvalidConstraint(
+                f"constraint on {self.frame!r}: {self.surface.kind!r} holds the frame's rotation, "
+                "which no tool point changes; drop the offset"
+            )
         if self.axis is None:
             return
         a = np.asarray(_three(self.frame, "axis", self.axis, "(a direction in the frame's axes)"))

@@ -32,7 +32,7 @@ class Inspection:
         cond_J1: Exact 2-norm condition number of J1.
         partition_condition: ‖J‖_F ‖J1⁻¹‖_F (what re-partitioning watches).
         q0: Start configuration (nv,) [rad or m].
-        phi_max: max |Φ(q0)| [m].
+        phi_max: max |Φ(q0)| [m; dimensionless on rows of the rotation].
         M2_eigenvalues: Eigenvalues of M2*(q0) (n − m,) [kg m²].
         skew_residual: Relative residual of Ṁ2* − 2C2* skew-symmetry at a seeded tangent velocity.
         holding_force: λ (m,) [N, or N m on rows of the rotation] at rest with τ = 0 (a limp
@@ -69,6 +69,8 @@ class Inspection:
     def format(self) -> str:
         """Human-readable multi-line report."""
         f = np.format_float_scientific
+        mixed = any(u != "N" for u in self.row_units)
+        phi_unit = "(m; dimensionless rotation rows)" if mixed else "m"
         lines = [
             f"robot        {self.robot}: nv = {self.nv}, joints {', '.join(self.joints)}",
             f"locked       {', '.join(self.locked_joints) or '(none)'}",
@@ -80,7 +82,7 @@ class Inspection:
             f"             cond(J1) = {self.cond_J1:.4g}, ||J||_F ||J1^-1||_F = "
             f"{self.partition_condition:.4g}",
             "at q0        " + np.array2string(np.array(self.q0), precision=4),
-            f"  |Phi|      {f(self.phi_max, precision=2)} m",
+            f"  |Phi|      {f(self.phi_max, precision=2)} {phi_unit}",
             "  eig(M2*)   " + np.array2string(np.array(self.M2_eigenvalues), precision=4),
             f"  skew       |N + N^T| / scale = {f(self.skew_residual, precision=2)}"
             "  (N = dM2*/dt - 2 C2*, Property 3)",

@@ -729,8 +729,9 @@ def _check_tool_keys(
     """Check a ``[[constraint]]``'s ``offset`` and tool axis (``axis`` or ``tool_axis``).
 
     Raises:
-        SpecError: Not 3 finite numbers, a zero axis, the axis given twice, or an axis on a
-            kind with no single normal (naming the table and the key).
+        SpecError: Not 3 finite numbers, a zero axis, the axis given twice, an axis on a
+            kind with no single normal, or an offset on a kind of the frame's rotation (naming
+            the table and the key).
     """
     from .errors import SpecError
 
@@ -740,6 +741,13 @@ def _check_tool_keys(
             where,
             "key 'offset': the tool point needs 3 finite numbers [m] in the frame's axes, e.g. "
             f"[0.0, 0.0, 0.1] (got {echo(item['offset'])})",
+        )
+    if "offset" in item and kind.rotation and any(float(x) != 0.0 for x in item["offset"]):
+        raise SpecError(
+            path,
+            where,
+            f"key 'offset': {kind.name!r} holds the frame's rotation, which no tool point "
+            "changes; drop the offset (or give it to the frame's surface constraint)",
         )
     names = ["tool_axis"] if own_axis else ["axis", "tool_axis"]
     given = [k for k in names if k in item]

@@ -5,7 +5,8 @@
   panel's scale;
 - ``fig3_position_error.png``: x2 − x2d (Fig. 3);
 - ``fig4_force_error.png``: λ − λd, one line per constraint row, labelled by the constraint
-  (e.g. ``tip:cylinder``) (Fig. 4);
+  (e.g. ``tip:cylinder``) (Fig. 4); rows whose λ is a torque (a tool axis, an orientation)
+  are labelled with their unit, N m;
 - ``fig5_torque_<joint>.png``, ``fig6_torque_<joint>.png`` ...: the torque of each joint, in
   Pinocchio order (Figs. 5 and 6 for the paper's two joints; :func:`figure_name`);
 - ``fig_task_path.png`` (a task-space run, whose log has ``p_d`` and ``p_tool``): the desired
@@ -182,6 +183,8 @@ def figure_builders(
     position_names: Sequence[str],
     title: str = "",
     row_labels: Sequence[str] | None = None,
+    *,
+    row_units: Sequence[str] | None = None,
 ) -> list[tuple[str, Callable[[], Figure]]]:
     """The figures of a run's log as (file name, ``build() -> Figure``) pairs, in order.
 
@@ -193,9 +196,12 @@ def figure_builders(
         title: Appended to every figure's title (the spec's name).
         row_labels: One label per constraint row for Fig. 4's legend (e.g.
             ``ConstraintSet.row_labels``: ``"tip: cylinder"``); ``"row i"`` when None.
+        row_units: The unit of each row's λ (``ConstraintSet.row_units``: "N", or "N m" for
+            a tool axis's or an orientation's rows, which Fig. 4 then marks); "N" when None.
 
     Raises:
-        ConstrainedControlError: When ``row_labels`` has not one label per constraint row.
+        ConstrainedControlError: When ``row_labels`` or ``row_units`` has not one entry per
+            constraint row.
     """
     t = _plottable(log["t"])
     suffix = f" — {title}" if title else ""
@@ -210,6 +216,15 @@ def figure_builders(
             f"row_labels has {len(labels)} labels for {m} constraint rows; give one per row "
             f"(ConstraintSet.row_labels)"
         )
+    units = ["N"] * m if row_units is None else list(row_units)
+    if len(units) != m:
+        raise ConstrainedControlError(
+            f"row_units has {len(units)} units for {m} constraint rows; give one per row "
+            f"(ConstraintSet.row_units)"
+        )
+    mixed = any(u != "N" for u in units)
+    if mixed:  # torques beside forces: each line says its unit
+        labels = [f"{label} [{u}]" for label, u in zip(labels, units, strict=True)]
 
     def trajectory() -> Figure:
         fig, (top, bottom) = _figure(rows=2)
@@ -243,8 +258,11 @@ def figure_builders(
         fig, (ax,) = _figure()
         for i in range(m):
             ax.plot(t, err[:, i], style, label=labels[i])
-        _apply_limits(ax, t, err, "N")
-        _finish(ax, "lambda - lambda_d [N]", "Force error" + suffix, True)
+        _apply_limits(ax, t, err, "N or N m" if mixed else "N")
+        if mixed:
+            _finish(ax, "lambda - lambda_d [N, N m]", "Force and moment error" + suffix, True)
+        else:
+            _finish(ax, "lambda - lambda_d [N]", "Force error" + suffix, True)
         return fig
 
     def torque(j: int, name: str) -> Callable[[], Figure]:
@@ -332,11 +350,15 @@ def build_figures(
     position_names: Sequence[str],
     title: str = "",
     row_labels: Sequence[str] | None = None,
+    *,
+    row_units: Sequence[str] | None = None,
 ) -> dict[str, Figure]:
     """The figures of :func:`figure_builders`, built (for tests and notebooks), by file name."""
     return {
         name: build()
-        for name, build in figure_builders(log, joint_names, position_names, title, row_labels)
+        for name, build in figure_builders(
+            log, joint_names, position_names, title, row_labels, row_units=row_units
+        )
     }
 
 
@@ -346,6 +368,8 @@ def figure_writers(
     position_names: Sequence[str],
     title: str = "",
     row_labels: Sequence[str] | None = None,
+    *,
+    row_units: Sequence[str] | None = None,
 ) -> list[tuple[str, Callable[[Path], Path]]]:
     """The figures as (file name, ``draw(path)``) pairs: each builds one figure and saves it
     (PNG, 110 dpi)."""
@@ -359,7 +383,9 @@ def figure_writers(
 
         return draw
 
-    builders = figure_builders(log, joint_names, position_names, title, row_labels)
+    builders = figure_builders(
+        log, joint_names, position_names, title, row_labels, row_units=row_units
+    )
     return [(name, saver(build)) for name, build in builders]
 
 
@@ -379,6 +405,8 @@ def write_figures(
     position_names: Sequence[str],
     title: str = "",
     row_labels: Sequence[str] | None = None,
+    *,
+    row_units: Sequence[str] | None = None,
 ) -> list[Path]:
     """Write the figures straight into ``out_dir`` (no staging); return their paths.
 
@@ -388,7 +416,10 @@ def write_figures(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
-    for name, draw in figure_writers(log, joint_names, position_names, title, row_labels):
+    drawings = figure_writers(
+        log, joint_names, position_names, title, row_labels, row_units=row_units
+    )
+    for name, draw in drawings:
         draw_figure(draw, out_dir / name)
         paths.append(out_dir / name)
     return paths

@@ -49,6 +49,7 @@ def write_run(
     extra_files: Mapping[str, FileWriter] | None = None,
     interrupted: Callable[[], str | None] | None = None,
     row_labels: list[str] | None = None,
+    row_units: list[str] | None = None,
 ) -> dict[str, Any]:
     """Write a run's ``log.npz``, ``plant.urdf``, figures, extra files and, last,
     ``metrics.json`` into ``out_dir``, replacing the previous run there only once all exist.
@@ -72,6 +73,9 @@ def write_run(
             ``ok`` status becomes ``interrupted``), or None.
         row_labels: One label per constraint row for Fig. 4's legend
             (``ConstraintSet.row_labels``); ``"row i"`` when None.
+        row_units: The unit of each row's λ (``ConstraintSet.row_units``): rows in N m (a tool
+            axis, an orientation) go into ``moment_error_*`` instead of the force errors, and
+            Fig. 4 marks them; all "N" when None.
 
     Returns:
         The metrics as written (with ``warnings``, ``format_version`` and ``files``, the
@@ -81,7 +85,7 @@ def write_run(
         OutputError: The folder cannot take the run, or a file could not be written (the
             previous run is kept; the error carries the metrics).
     """
-    metrics = compute_metrics(result, joint_names)
+    metrics = compute_metrics(result, joint_names, row_units)
     metrics["run"] = description or {}
     own = not isinstance(out_dir, RunDirectory)
     rd = RunDirectory.open(out_dir) if not isinstance(out_dir, RunDirectory) else out_dir
@@ -106,7 +110,12 @@ def write_run(
             writers: list[tuple[str, FileWriter]] = []
             if figures:
                 drawings = figure_writers(
-                    result.log, joint_names, position_names, title, row_labels
+                    result.log,
+                    joint_names,
+                    position_names,
+                    title,
+                    row_labels,
+                    row_units=row_units,
                 )
                 for name, draw in drawings:
                     writers.append((name, functools.partial(draw_figure, draw)))

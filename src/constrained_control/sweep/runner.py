@@ -419,6 +419,7 @@ def _write_example(
         title=f"{name} ({role} {controller}, seed {seed})".strip(),
         extra_files={"replay.html": replay},
         row_labels=exp.scenario.constraint.row_labels,
+        row_units=exp.scenario.constraint.row_units,
     )
 
 

@@ -243,7 +243,7 @@ def simulate_row(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # chattering is in the metrics (chattering_time)
             result = exp.run()
-        metrics = compute_metrics(result, robot.joint_names)
+        metrics = compute_metrics(result, robot.joint_names, scenario.constraint.row_units)
     except ConstrainedControlError as exc:
         return {**head, "status": "error", "reason": clip(str(exc)), **drawn}
     row = dict(head)
