@@ -29,6 +29,22 @@ ROBOTS = ROOT / "robots"
 EXAMPLES = ROOT / "examples"
 
 
+def _absolute_pythonpath() -> None:
+    """The notebooks (run as tests by nbmake, after tests/) start kernels in notebooks/, where a
+    relative ``PYTHONPATH`` (a development checkout's ``PYTHONPATH=src``) resolves to nothing:
+    the kernels would import whichever ``constrained_control`` is installed, not the sources
+    under test. Make its entries absolute, relative to where pytest was started."""
+    import os
+
+    entries = os.environ.get("PYTHONPATH", "")
+    if entries:
+        parts = entries.split(os.pathsep)
+        os.environ["PYTHONPATH"] = os.pathsep.join(os.path.abspath(e) if e else e for e in parts)
+
+
+_absolute_pythonpath()
+
+
 def _import_example(name: str):
     """Import examples/<name>.py once (registering what it registers)."""
     import importlib.util

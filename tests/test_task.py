@@ -48,6 +48,7 @@ from constrained_control.task import (
     plan_task,
     raster_path,
     raster_vertices,
+    tool_axis_errors,
     tool_constraint,
     waypoint_path,
 )
@@ -449,30 +450,45 @@ class AxisConstraint(FrameConstraint):
 def test_orientation_error_is_the_angle_between_the_tool_axis_and_the_inward_normal(
     ur5,
 ) -> None:
+    """With the axis free (no axis rows) the flange tilts along the path and ``axis_error`` is
+    that tilt, by independent geometry; with the axis held (two more rows) the planned path
+    keeps it along the normal."""
     robot, frame = ur5
     p0 = frame_position(robot, frame, UR5_Q)
     plane = Plane(p0, [0.0, 0.0, 1.0])
-    cs = ConstraintSet(robot, [AxisConstraint(frame, plane, axis=(0.0, 0.0, 2.0))])
-    dyn = ReducedDynamics(robot, cs)
-    sc = Scenario(robot, cs, dyn, dyn.project(UR5_Q))
-    plan = plan_task(sc, circle_path(plane, p0 + _v(-0.04, 0.0, 0.0), 0.04, 2.0, toward=p0))
-    log = {"t": plan.times, "q": plan.q}
-    plan.annotate(log)
+    path = circle_path(plane, p0 + _v(-0.04, 0.0, 0.0), 0.04, 2.0, toward=p0)
     data = robot.model.createData()
     fid = robot.model.getFrameId(frame)
-    expected = []
-    for q in plan.q:
+
+    def tilt(q: np.ndarray) -> float:  # the frame's z axis against the inward normal −z
         pin.framesForwardKinematics(robot.model, data, q)
-        z = data.oMf[fid].rotation[:, 2]  # the frame's z axis; inward normal −z
-        expected.append(math.acos(-z[2]))
+        z = data.oMf[fid].rotation[:, 2]
+        return math.atan2(math.hypot(z[0], z[1]), -z[2])
+
+    def planned(cs: ConstraintSet) -> dict[str, np.ndarray]:
+        dyn = ReducedDynamics(robot, cs)
+        plan = plan_task(Scenario(robot, cs, dyn, dyn.project(UR5_Q)), path)
+        log = {"t": plan.times, "q": plan.q}
+        plan.annotate(log)
+        return log
+
+    held = ConstraintSet(robot, [AxisConstraint(frame, plane, axis=(0.0, 0.0, 2.0))])
+    log = planned(ConstraintSet(robot, [FrameConstraint(frame, plane)]))
+    assert "axis_error" not in log  # no axis, no orientation error ...
+    assert "task_orientation_error_max" not in task_metrics(log)
+    expected = [tilt(q) for q in log["q"]]
+    log["axis_error"] = tool_axis_errors(held, 0, log["q"], log["p_tool"])  # ... measured here
     np.testing.assert_allclose(log["axis_error"], expected, atol=1e-12)
     assert 0.01 < max(expected) < 0.5  # UR5's flange is tilted by about 0.03 rad at the start
     np.testing.assert_allclose(log["p_tool"], log["p_d"], atol=1e-9)
     m = task_metrics(log)
     assert m["task_orientation_error_max"] == pytest.approx(max(expected))
-    # no axis, no orientation metric
-    del log["axis_error"]
-    assert "task_orientation_error_max" not in task_metrics(log)
+    # the axis held: the rows keep it along the normal all along the path
+    log = planned(held)
+    assert max(tilt(q) for q in log["q"]) < 1e-9
+    assert np.all(log["axis_error"] < 1e-7)  # (acos: its floor near zero is ~2e-8 rad)
+    assert task_metrics(log)["task_orientation_error_max"] == float(np.max(log["axis_error"]))
+    np.testing.assert_allclose(log["p_tool"], log["p_d"], atol=1e-9)
 
 
 def test_task_metrics_are_the_rms_and_final_maximum_of_the_distance() -> None:
