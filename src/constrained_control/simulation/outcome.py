@@ -239,17 +239,29 @@ def final_slice(n: int) -> slice:
     return slice(max(0, math.floor(n * (1.0 - FINAL_FRACTION))), n)
 
 
-def tracking_errors(log: dict[str, np.ndarray]) -> tuple[float, float]:
+def tracking_errors(
+    log: dict[str, np.ndarray], force_rows: np.ndarray | None = None
+) -> tuple[float, float]:
     """(position_error_final [rad or m], force_error_final [N]): the largest ‖x2 − x2d‖ and
-    ‖λ − λd‖ over the last 20 % of the ticks (NaN for an empty log)."""
+    ‖λ − λd‖ over the last 20 % of the ticks (NaN for an empty log).
+
+    Args:
+        log: The run's log.
+        force_rows: (m,) bool, the rows whose λ is a force [N] (``ConstraintSet.row_units``
+            == "N"); the others (a tool axis's, an orientation's: moments [N m]) are not part
+            of the force error. None: every row.
+    """
     n = int(np.asarray(log["t"]).size)
     if n == 0:
         return math.nan, math.nan
     fin = final_slice(n)
     with np.errstate(all="ignore"):
         pos = np.linalg.norm(np.asarray(log["x2"])[fin] - np.asarray(log["x2d"])[fin], axis=1)
-        force = np.linalg.norm(np.asarray(log["lam"])[fin] - np.asarray(log["lam_d"])[fin], axis=1)
-        return float(pos.max()), float(force.max())
+        err = np.asarray(log["lam"])[fin] - np.asarray(log["lam_d"])[fin]
+        if force_rows is not None:
+            err = err[:, np.asarray(force_rows, dtype=bool).reshape(-1)]
+        force = np.linalg.norm(err, axis=1)
+        return float(pos.max()), float(force.max()) if force.size else math.nan
 
 
 def _period(log: dict[str, np.ndarray]) -> float:
@@ -344,11 +356,13 @@ def assess(
     position_tolerance: float,
     force_tolerance: float,
     joint_names: Sequence[str],
+    force_rows: np.ndarray | None = None,
 ) -> RunOutcome:
     """The run's status by the precedence of the module's table, its reason and warnings.
 
     A run that was cut short keeps its status and reason; one that reached its duration
-    (``status == "ok"``) becomes ``joint_limit`` or ``poor_tracking`` when they apply.
+    (``status == "ok"``) becomes ``joint_limit`` or ``poor_tracking`` when they apply. The
+    force tolerance judges the rows ``force_rows`` (:func:`tracking_errors`; None: all).
     """
     names = list(joint_names)
     warnings = [w for w in (_saturation_warning(log, names), _velocity_warning(log, names)) if w]
@@ -367,11 +381,11 @@ def assess(
                 "stops: move the reference away from the limit or track it more closely",
             )
         )
-    pos, force = tracking_errors(log)
+    pos, force = tracking_errors(log, force_rows)
     bad = []
     if not pos <= position_tolerance:
         bad.append(f"position error {pos:.3g} > {position_tolerance:g} (rad or m)")
-    if not force <= force_tolerance:
+    if not (force <= force_tolerance or (force_rows is not None and not np.any(force_rows))):
         bad.append(f"force error {force:.3g} N > {force_tolerance:g} N")
     if bad:
         sat = saturation_times(log)

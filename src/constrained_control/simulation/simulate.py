@@ -426,6 +426,7 @@ def simulate(
         position_tolerance=settings.position_tolerance,
         force_tolerance=settings.force_tolerance,
         joint_names=plant.robot.joint_names_v,
+        force_rows=np.array([u == "N" for u in plant.constraint.row_units], dtype=bool),
     )
     return SimulationResult(
         status=outcome.status,
