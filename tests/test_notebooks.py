@@ -20,6 +20,7 @@ EXPECTED = [
     "01_reproduce_paper.ipynb",
     "02_your_robot_on_a_surface.ipynb",
     "03_tuning.ipynb",
+    "04_surface_tasks.ipynb",
 ]
 NOTEBOOKS = sorted(NOTEBOOKS_DIR.glob("*.ipynb"))
 
