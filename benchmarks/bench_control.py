@@ -46,8 +46,8 @@ be a controller whose Python glue costs nothing); the last two lines, for script
     paper scenario: X.X simulated s per wall s
     controller step / floor: two_link X.XX, ur5 X.XX, panda X.XX
 
-Targets (printed next to the measurements, not enforced): step / floor ≤ 3 and the paper's
-scenario ≥ 10 simulated s per wall s.
+Targets (printed next to the measurements, not enforced): step / floor ≤ 2 and the paper's
+scenario ≥ 25 simulated s per wall s.
 
 Run from anywhere: ``.venv/bin/python benchmarks/bench_control.py [--quick]``.
 """
