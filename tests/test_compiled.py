@@ -88,6 +88,32 @@ def test_compilation_is_announced_once_per_process(capsys, monkeypatch):
     assert "2 kernels" in err and "/somewhere" in err
 
 
+def test_only_a_real_compilation_of_the_package_is_announced(capsys, monkeypatch):
+    """The announcement waits for numba to start compiling (``numba:compile``, fired after a
+    cache miss) a function of the package or of the generated loop: loading cached kernels, or
+    compiling someone else's function, says nothing, however many kernels are still cold."""
+    from types import SimpleNamespace
+
+    from numba.core import event
+
+    monkeypatch.setattr(compiled, "_ANNOUNCED", [False])
+    compiled.listen_for_compilation(["a", "b", "c"])
+    compiled.listen_for_compilation(["a", "b", "c"])  # one listener per process
+    assert len(compiled._LISTENING) == 1
+
+    def compile_event(module: str) -> None:
+        fake = SimpleNamespace(py_func=SimpleNamespace(__module__=module))
+        event.start_event("numba:compile", data={"dispatcher": fake, "args": ()})
+        event.end_event("numba:compile", data={"dispatcher": fake, "args": ()})
+
+    compile_event("my_own_module")
+    assert "compiling the control loop" not in capsys.readouterr().err
+    compile_event("cc_loop_0123abcd")
+    compile_event("constrained_control.reduced")
+    err = capsys.readouterr().err
+    assert err.count("compiling the control loop") == 1 and "3 kernels" in err
+
+
 def test_the_numba_cache_follows_the_toolkit_cache_unless_the_user_chose_one(tmp_path):
     script = "import os, constrained_control; print(os.environ['NUMBA_CACHE_DIR'])"
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}

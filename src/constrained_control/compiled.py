@@ -32,6 +32,7 @@ from types import ModuleType
 from typing import Any
 
 from numba.core import config as numba_config
+from numba.core import event as numba_event
 
 from . import surfaces
 from ._cache import cache_dir, sources_digest
@@ -142,6 +143,38 @@ def announce_compilation(where: Path, cold: list[str]) -> None:
     )
 
 
+class _CompileAnnouncer(numba_event.Listener):
+    """Announces (:func:`announce_compilation`) when numba starts compiling a function of the
+    package or of the generated loop in this process: a real compilation, not a load from the
+    cache (numba fires ``numba:compile`` only after its cache missed), so a process that only
+    uses cached kernels says nothing, whatever other kernels are still cold."""
+
+    def __init__(self, cold: list[str]) -> None:
+        self.cold = cold
+
+    def on_start(self, event: Any) -> None:
+        dispatcher = event.data.get("dispatcher") if isinstance(event.data, dict) else None
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+        if module.startswith(("cc_loop_", "constrained_control")):
+            announce_compilation(cache_dir(), self.cold)
+
+    def on_end(self, event: Any) -> None:
+        return None
+
+
+_LISTENING: list[_CompileAnnouncer] = []
+
+
+def listen_for_compilation(cold: list[str]) -> None:
+    """Announce the first real compilation of this process (once; :class:`_CompileAnnouncer`)."""
+    if _LISTENING:
+        _LISTENING[0].cold = cold
+        return
+    listener = _CompileAnnouncer(cold)
+    numba_event.register("numba:compile", listener)
+    _LISTENING.append(listener)
+
+
 def cold_kernels(module: ModuleType) -> list[str]:
     """The module's entry points with no cached machine code yet (none when uncacheable:
     then everything is compiled in each process)."""
@@ -214,6 +247,6 @@ def loop() -> ModuleType:
         mod.__cc_cacheable__ = cacheable  # type: ignore[attr-defined]
         cold = cold_kernels(mod) if cacheable else list(getattr(mod, "ENTRY_POINTS", ()))
         if cold:
-            announce_compilation(cache_dir(), cold)
+            listen_for_compilation(cold)
         _LOADED[version] = mod
         return mod

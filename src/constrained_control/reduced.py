@@ -537,7 +537,7 @@ class ReducedTerms:
         cond_J1: Partition conditioning ‖J‖_F ‖J1⁻¹‖_F (see :func:`partition_inverse`).
     """
 
-    __slots__ = ("_buf", "_places", "cond_J1", "constraint", "partition")
+    __slots__ = ("_buf", "_constraint", "_constraint_places", "_places", "cond_J1", "partition")
     _NAMES = frozenset(ReducedWork._fields)
 
     def __init__(
@@ -545,14 +545,30 @@ class ReducedTerms:
         buf: np.ndarray,
         places: dict[str, tuple[int, int, tuple[int, ...]]],
         partition: Partition,
-        constraint: ConstraintTerms,
+        constraint: ConstraintTerms | Sequence[tuple[int, int, tuple[int, ...]]],
     ) -> None:
         buf.flags.writeable = False
         self._buf = buf
         self._places = places
         self.partition = partition
-        self.constraint = constraint
-        self.cond_J1 = float(self.cond[0])
+        if isinstance(constraint, ConstraintTerms):
+            self._constraint: ConstraintTerms | None = constraint
+            self._constraint_places: Sequence[tuple[int, int, tuple[int, ...]]] = ()
+        else:  # built on first use (views of the same copy): most callers never read it
+            self._constraint = None
+            self._constraint_places = constraint
+        offset = places["cond"][0]
+        self.cond_J1 = float(buf[offset])
+
+    @property
+    def constraint(self) -> ConstraintTerms:
+        """Φ, J, J̇, γ, the points and normals at the state (views of the same copy)."""
+        if self._constraint is None:
+            buf = self._buf
+            self._constraint = ConstraintTerms(
+                *(buf[o:e].reshape(shape) for o, e, shape in self._constraint_places)
+            )
+        return self._constraint
 
     def __getattr__(self, name: str) -> np.ndarray:
         places = object.__getattribute__(self, "_places")
@@ -701,6 +717,8 @@ class ReducedDynamics:
         self._w: np.ndarray = self._packed.w
         self._places = _places(self._w, self._rw)
         self._cw_places = _places(self._w, self._cw)
+        self._ct_places: tuple[tuple[int, int, tuple[int, ...]], ...] | None = None
+        self._reduced_entry: tuple[Any, Any] | None = None
         self.data = robot.model.createData()
         self._frames = FrameInputs(robot.model, constraint.frame_ids)
         self._last_search = 0.0
@@ -970,18 +988,26 @@ class ReducedDynamics:
         C = pin.computeCoriolisMatrix(model, data, q, v)
         G = pin.computeGeneralizedGravity(model, data, q)
         pk = self._packed
-        kernel = bind(self._kernels.reduced_terms)  # skips numba's dispatch once compiled
+        kernel = self._reduced_entry
+        if kernel is None or kernel[0] is not self._kernels:
+            kernel = (self._kernels, self._kernels.reduced_terms)
         while True:
-            status = kernel(q, v, H4, J6, dJ6, M, C, G, pk.ci, pk.cf, pk.w)
+            status = kernel[1](q, v, H4, J6, dJ6, M, C, G, pk.ci, pk.cf, pk.w)
             if status == KernelStatus.SINGULAR_POINT:
                 self._fail(status)
             if not self._check_conditioning(q, float(self._rw.cond[0])):
                 break
         if status != KernelStatus.OK:
             self._fail(status)
+        if self._reduced_entry is None or self._reduced_entry[0] is not self._kernels:
+            # compiled now: bind its entry point once (skips numba's per-call dispatch; looking
+            # the overload up costs more than the call, so never per call)
+            self._reduced_entry = (self._kernels, bind(self._kernels.reduced_terms))
         if not off_manifold:
-            phi = self._cw.phi
-            res = float(np.max(np.abs(phi))) if phi.size else 0.0
+            phi = self._cw.phi.tolist()  # (m,) floats: cheaper than numpy reductions this small
+            res = max(map(abs, phi), default=0.0)
+            if any(x != x for x in phi):
+                res = math.nan
             if not res <= MANIFOLD_TOLERANCE:
                 raise StateError(
                     f"q is off the constraint manifold: |Phi(q)| = {res:.3g} m > "
@@ -991,14 +1017,13 @@ class ReducedDynamics:
         return self._terms()
 
     def _terms(self) -> ReducedTerms:
-        buf = self._w.copy()
-        cw = self._cw_places
-        ct = ConstraintTerms(
-            *(buf[o:e].reshape(shape) for o, e, shape in (cw[n] for n in _CONSTRAINT_TERMS))
-        )
         part = self._partition
         assert part is not None
-        return ReducedTerms(buf, self._places, part, ct)
+        places = self._ct_places
+        if places is None:
+            cw = self._cw_places
+            places = self._ct_places = tuple(cw[n] for n in _CONSTRAINT_TERMS)
+        return ReducedTerms(self._w.copy(), self._places, part, places)
 
     def forward(
         self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, *, off_manifold: bool = False
