@@ -219,6 +219,9 @@ def test_xarm_runs_stably_with_defaults_and_the_trade_off_holds() -> None:
     # (0.05 rad over the last 20 %) makes 0.071 rad poor_tracking, not a false ok
     tolerance = exp.settings.position_tolerance
     assert m["status"] == ("ok" if m["position_error_final"] <= tolerance else "poor_tracking")
+    if m["status"] == "poor_tracking":  # the reason names the cause and what would help
+        assert "joint7" in result.reason and "light" in result.reason
+        assert f"eps = {auto['width_without']:.3g}" in result.reason
     assert m["position_error_final"] <= 0.1 and m["force_error_final"] <= 0.05
     assert m["chattering_predicted_s"] is None and m["chattering_onset_s"] is None
 

@@ -351,8 +351,6 @@ class LayerFloor:
         assert light is not None
         names = ", ".join(light.names)
         verb = "is" if len(light.names) == 1 else "are"
-        thin = self.margin * light.limit_without
-        locked = ", ".join(f'"{n}"' for n in light.names)
         return (
             f"{names} {verb} too light to control at {self.rate:g} Hz: lambda_min(M2*) = "
             f"{light.lambda_min:.3g} kg m^2 along the reference ({light.lambda_without:.3g} "
@@ -361,10 +359,35 @@ class LayerFloor:
             f"{self.limit:.3g} at t = {self.time:.2f} s, rho = {self.rho:.3g} N m), and the "
             f"robust term holds |r| only to eps/rho = {self.r_bound():.3g} rad/s, |x2 - x2d| to "
             f"{self.position_bound():.3g} (> max_position_error = {max_position_error:g}): "
-            f"it guarantees nothing here. What would help: lock {names} ([robot] locked_joints "
-            f"= [{locked}]: eps = {thin:.3g}, |x2 - x2d| <= {self.position_bound(thin):.3g}), "
-            f"or a rate of {self.rate * light.ratio:.3g} Hz (the same eps = {thin:.3g}), or "
-            "keep this wide layer (the optimal term alone then holds the error)"
+            f"it guarantees nothing here. What would help: {self.light_remedies()}, or keep this "
+            "wide layer (the optimal term alone then holds the error)"
+        )
+
+    def light_remedies(self) -> str:
+        """What would thin a layer the light coordinates force (needs light): locking them,
+        with the layer and bound that gives, or the rate that gives the same layer."""
+        light = self.light
+        assert light is not None
+        names = ", ".join(light.names)
+        thin = self.margin * light.limit_without
+        locked = ", ".join(f'"{n}"' for n in light.names)
+        return (
+            f"lock {names} ([robot] locked_joints = [{locked}]: eps = {thin:.3g}, |x2 - x2d| <= "
+            f"{self.position_bound(thin):.3g}), or a rate of {self.rate * light.ratio:.3g} Hz "
+            f"(the same eps = {thin:.3g})"
+        )
+
+    def poor_tracking_hint(self) -> str:
+        """Why a run on this layer may track poorly, and what would help (needs light)."""
+        light = self.light
+        assert light is not None
+        names = ", ".join(light.names)
+        return (
+            f'epsilon = "auto" set a wide boundary layer, eps = {self.width:.3g} (|x2 - x2d| <= '
+            f"{self.position_bound():.3g} guaranteed), because {names} "
+            f"{'is' if len(light.names) == 1 else 'are'} light (lambda_min(M2*) = "
+            f"{light.lambda_min:.3g} kg m^2 along the reference, {light.lambda_without:.3g} "
+            f"without): {self.light_remedies()}"
         )
 
 

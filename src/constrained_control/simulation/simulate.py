@@ -428,9 +428,17 @@ def simulate(
         joint_names=plant.robot.joint_names_v,
         force_rows=np.array([u == "N" for u in plant.constraint.row_units], dtype=bool),
     )
+    reason = outcome.reason
+    auto: Any = getattr(controller, "auto_layer", None)
+    if (
+        outcome.status == "poor_tracking"
+        and "position error" in reason
+        and getattr(auto, "light", None) is not None
+    ):  # the cause is known: the light coordinates' wide layer; say what would help
+        reason = f"{reason}; {auto.poor_tracking_hint()}"
     return SimulationResult(
         status=outcome.status,
-        reason=outcome.reason,
+        reason=reason,
         log=out,
         chattering_time=getattr(controller, "chattering_time", None),
         wall_time=wall,
