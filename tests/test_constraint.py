@@ -38,6 +38,35 @@ def central(f, h):
     return (f(h) - f(-h)) / (2 * h)
 
 
+def check_against_differences(cs, model, q, v, t, rng) -> None:
+    """J, J̇ and γ of ``t = cs.compute_all(q, v)`` against finite differences along the
+    configuration space (``pin.integrate``): J by central differences of Φ, J̇ of J along v,
+    γ = J̇ v, γ = Φ̈ along q + s v by second differences of Φ alone, and the drift at another
+    velocity w against J̇(w) w."""
+    h = 1e-6
+    J_fd = np.column_stack(
+        [
+            central(lambda s, e=e: cs.compute_phi(pin.integrate(model, q, s * e)), h)
+            for e in np.eye(model.nv)
+        ]
+    )
+    assert np.max(np.abs(J_fd - t.J)) <= 2e-8
+    dJ = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1], h)
+    assert np.max(np.abs(dJ - t.Jdot)) <= 1e-6 * (1 + np.abs(t.Jdot).max())
+    np.testing.assert_allclose(t.gamma, t.Jdot @ v, rtol=1e-12, atol=1e-12)
+    h2 = 1e-4
+    phi_dd = (
+        cs.compute_phi(pin.integrate(model, q, h2 * v))
+        - 2 * cs.compute_phi(q)
+        + cs.compute_phi(pin.integrate(model, q, -h2 * v))
+    ) / h2**2
+    assert np.max(np.abs(t.gamma - phi_dd)) <= 1e-5 * (1 + np.abs(t.gamma).max())
+    w = rng.normal(size=model.nv)
+    Jdot_w = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * w))[1], h)
+    g_w = cs.compute_drift(q, w)
+    assert np.max(np.abs(g_w - Jdot_w @ w)) <= 1e-6 * (1 + np.abs(g_w).max())
+
+
 @pytest.mark.parametrize("offset", OFFSETS, ids=["origin", "offset"])
 @pytest.mark.parametrize("kind", SURFACE_KINDS)
 def test_jacobian_and_drift_against_finite_differences(arm, kind, offset):
@@ -54,30 +83,7 @@ def test_jacobian_and_drift_against_finite_differences(arm, kind, offset):
         p = tool_point(robot, frame, q, offset)
         np.testing.assert_allclose(t.positions[0], p, atol=1e-14)
         np.testing.assert_allclose(t.phi, surface.evaluate(p).h, atol=1e-14)
-        h = 1e-6
-        J_fd = np.column_stack(
-            [
-                central(lambda s, e=e: cs.compute_phi(pin.integrate(model, q, s * e)), h)
-                for e in np.eye(model.nv)
-            ]
-        )
-        assert np.max(np.abs(J_fd - t.J)) <= 2e-8
-        dJ = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1], h)
-        assert np.max(np.abs(dJ - t.Jdot)) <= 1e-6 * (1 + np.abs(t.Jdot).max())
-        np.testing.assert_allclose(t.gamma, t.Jdot @ v, rtol=1e-12, atol=1e-12)
-        # γ = Φ̈ along q(s) = q + s v (q̈ = 0), by second differences of Φ alone
-        h2 = 1e-4
-        phi_dd = (
-            cs.compute_phi(pin.integrate(model, q, h2 * v))
-            - 2 * cs.compute_phi(q)
-            + cs.compute_phi(pin.integrate(model, q, -h2 * v))
-        ) / h2**2
-        assert np.max(np.abs(t.gamma - phi_dd)) <= 1e-5 * (1 + np.abs(t.gamma).max())
-        # γ at another velocity, from second-order kinematics (the drift the controller uses)
-        w = rng.normal(size=model.nv)
-        Jdot_w = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * w))[1], h)
-        g_w = cs.compute_drift(q, w)
-        assert np.max(np.abs(g_w - Jdot_w @ w)) <= 1e-6 * (1 + np.abs(g_w).max())
+        check_against_differences(cs, model, q, v, t, rng)
 
 
 def test_rows_stack_in_order():
@@ -140,28 +146,7 @@ def check_rows_against_differences(robot, cs, q0, rng, count=4, spread=0.1):
         q = pin.integrate(model, q0, spread * rng.normal(size=model.nv))
         v = rng.normal(size=model.nv)
         t = cs.compute_all(q, v)
-        h = 1e-6
-        J_fd = np.column_stack(
-            [
-                central(lambda s, e=e: cs.compute_phi(pin.integrate(model, q, s * e)), h)
-                for e in np.eye(model.nv)
-            ]
-        )
-        assert np.max(np.abs(J_fd - t.J)) <= 2e-8
-        dJ = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1], h)
-        assert np.max(np.abs(dJ - t.Jdot)) <= 1e-6 * (1 + np.abs(t.Jdot).max())
-        np.testing.assert_allclose(t.gamma, t.Jdot @ v, rtol=1e-12, atol=1e-12)
-        h2 = 1e-4
-        phi_dd = (
-            cs.compute_phi(pin.integrate(model, q, h2 * v))
-            - 2 * cs.compute_phi(q)
-            + cs.compute_phi(pin.integrate(model, q, -h2 * v))
-        ) / h2**2
-        assert np.max(np.abs(t.gamma - phi_dd)) <= 1e-5 * (1 + np.abs(t.gamma).max())
-        w = rng.normal(size=model.nv)
-        Jdot_w = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * w))[1], h)
-        g_w = cs.compute_drift(q, w)
-        assert np.max(np.abs(g_w - Jdot_w @ w)) <= 1e-6 * (1 + np.abs(g_w).max())
+        check_against_differences(cs, model, q, v, t, rng)
         out.append((q, t))
     return out
 

@@ -98,31 +98,13 @@ def _independent_rhs(plant: TruthPlant, tau: np.ndarray, omega_b: float):
     model = plant.robot.model
     data = model.createData()
     surfaces = [(model.getFrameId(c.frame), c.offset, c.surface) for c in plant.constraints]
-    dist = plant.disturbance
 
     def phi(q: np.ndarray) -> np.ndarray:
         pin.framesForwardKinematics(model, data, q)
         rows = [s.evaluate(data.oMf[f].act(np.asarray(off))).h for f, off, s in surfaces]
         return np.concatenate(rows)
 
-    def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        n = model.nv
-        q, v = y[:n], y[n:]
-        h = 1e-6
-        J = np.column_stack([(phi(q + h * e) - phi(q - h * e)) / (2 * h) for e in np.eye(n)])
-        h2 = 1e-4
-        gamma = (phi(q + h2 * v) - 2 * phi(q) + phi(q - h2 * v)) / h2**2
-        drift = gamma + 2 * omega_b * (J @ v) + omega_b**2 * phi(q)
-        M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        b = pin.rnea(model, data, q, v, np.zeros(n))
-        p = dist.value + dist.amplitude * math.sin(2 * math.pi * dist.frequency * t + dist.phase)
-        m = J.shape[0]
-        K = np.block([[M, -J.T], [J, np.zeros((m, m))]])
-        sol = np.linalg.solve(K, np.concatenate([tau + p - b, -drift]))
-        return np.concatenate([v, sol[:n]])
-
-    return rhs, phi
+    return _rhs_with(plant, phi, tau, omega_b), phi
 
 
 @pytest.mark.filterwarnings("ignore::constrained_control.control.controller.ChatteringWarning")
@@ -412,7 +394,8 @@ def test_closed_loop_with_rows_of_the_rotation_is_the_physics(case):
 
 
 def _rhs_with(plant: TruthPlant, phi, tau: np.ndarray, omega_b: float):
-    """(q̇, v̇) as _independent_rhs, with the given Φ(q)."""
+    """(q̇, v̇) of the plant from Pinocchio's M and C q̇ + G, the disturbance, and the given
+    Φ(q) with J and γ by finite differences (a KKT solve with Baumgarte's ω_b)."""
     model = plant.robot.model
     data = model.createData()
     dist = plant.disturbance
