@@ -69,10 +69,13 @@ def test_paper_arm_torque_equals_section_iv_closed_form():
 
 
 @pytest.mark.filterwarnings("ignore::constrained_control.control.controller.ChatteringWarning")
+@pytest.mark.parametrize("metric", ["euclidean", "inertia"])
 @pytest.mark.parametrize("spec", ["ur5_sphere.toml", "panda_plane.toml", "ur5_line.toml"])
-def test_closed_loop_identities_on_the_nominal_model(spec):
+def test_closed_loop_identities_on_the_nominal_model(spec, metric):
     """Apply τ to the nominal model's KKT dynamics: M2* ṙ + C2* r = τ21 + τ22 and, on the
-    reference, λ = λd + Kλ ∫λ̃ (eqs. 21, 36-37 with w = 0)."""
+    reference, λ = λd + Kλ ∫λ̃ (eqs. 21, 36-37 with w = 0). For the inertia-weighted layer
+    τ22 = −ρ̂ M2* r / max(‖r‖_M, ε/ρ̂) with ρ̂ = ρ √tr(M2*⁻¹), M2* from the reduced model at the
+    state: the loop's term, read back through the physics."""
     s = load_scenario(ROBOTS / spec)
     dyn = s.dynamics
     p = dyn.n - dyn.m
@@ -83,7 +86,7 @@ def test_closed_loop_identities_on_the_nominal_model(spec):
         CosineReference(x20, 0.2 * rng.normal(size=p), 1.3), ForceProfile(np.full(dyn.m, 7.0))
     )
     gains = gains_from_paper(1.5, np.diag(rng.uniform(2, 6, p)), np.diag(rng.uniform(3, 9, p)))
-    rt = RobustTerm(4.0, 0.5, BoundaryLayer("constant"))
+    rt = RobustTerm(4.0, 0.5, BoundaryLayer("constant"), metric)
     c = MnifController(dyn, ref, gains, 15.0, rt, 1000.0)
     c.reset(s.q0)
     model = s.robot.model
@@ -104,7 +107,13 @@ def test_closed_loop_identities_on_the_nominal_model(spec):
         r = gains.alpha * xtd + gains.T12 @ xt
         rdot = gains.alpha * (xdd2 - sample.xdd) + gains.T12 @ xtd
         tau21 = -gains.Rinv @ r
-        tau22 = rt(t, r)
+        if metric == "inertia":
+            M2 = 0.5 * (terms.M2 + terms.M2.T)
+            rho_hat = 4.0 * np.sqrt(np.trace(np.linalg.inv(M2)))
+            assert out.rho == pytest.approx(rho_hat, rel=1e-12)
+            tau22 = rt(t, r, rho_hat, M2)
+        else:
+            tau22 = rt(t, r)
         resid = terms.M2 @ rdot + terms.C2 @ r - (tau21 + tau22)
         assert np.max(np.abs(resid)) <= 1e-9 * (1 + np.max(np.abs(out.tau)))
     # on the reference exactly (zero error), the force equation gives λ = λd + Kλ I
@@ -191,9 +200,12 @@ def test_chattering_is_predicted_only_below_the_sampled_limit():
     assert quiet.chattering_time is None
 
 
-@pytest.mark.parametrize("spec", ["ur5_sphere.toml", "panda_plane.toml"])
-def test_online_rho_bounds_the_true_uncertainty(spec):
-    """‖w‖ = α‖T2ᵀ(p − (τ_true − τ_nominal))‖ ≤ ρ at random states and accelerations."""
+@pytest.mark.parametrize("metric", ["euclidean", "inertia"])
+@pytest.mark.parametrize("spec", ["ur5_sphere.toml", "panda_plane.toml", "xarm7_table.toml"])
+def test_online_rho_bounds_the_true_uncertainty(spec, metric):
+    """‖w‖ = α‖T2ᵀ(p − (τ_true − τ_nominal))‖ ≤ ρ at random states and accelerations; for the
+    inertia-weighted layer ‖w‖_{M⁻¹} = ‖L⁻¹w‖ ≤ ρ̂ (M2* = L Lᵀ). τ_true − τ_nominal is
+    Pinocchio's RNEA on the two models, not the regressor the bound is built from."""
     exp = load_experiment(ROBOTS / spec)
     bound = exp.controller.rho_bound
     assert isinstance(bound, RegressorBound)
@@ -211,11 +223,68 @@ def test_online_rho_bounds_the_true_uncertainty(spec):
         v = tangent_velocity(dyn, q, rng.normal(size=dyn.n - dyn.m))
         a = rng.normal(size=dyn.n) * 3
         terms = dyn.compute(q, v)
-        rho = bound.compute(nominal, dn, q, v, a, terms.T2)
+        M2 = 0.5 * (terms.M2 + terms.M2.T) if metric == "inertia" else None
+        rho = bound.compute(nominal, dn, q, v, a, terms.T2, M2)
         mismatch = pin.rnea(true, dt_, q, v, a) - pin.rnea(nominal, dn, q, v, a)
         p = exp.plant.disturbance.torque(rng.uniform(0, 5))
+        if p is None:  # kind = "none"
+            p = np.zeros(dyn.n)
         w = exp.controller.gains.alpha * (terms.T2.T @ (p - mismatch))
+        if M2 is not None:
+            w = np.linalg.solve(np.linalg.cholesky(M2), w)
         worst = max(worst, float(np.linalg.norm(w)) / rho)
     print(spec, "max |w| / rho", worst, "states", used)
     assert used >= 40
     assert 0.05 < worst <= 1.0  # a real, not vacuous, bound
+
+
+@pytest.mark.filterwarnings("ignore::constrained_control.control.controller.ChatteringWarning")
+@pytest.mark.parametrize("law", ["mnif", "computed_torque"])
+@pytest.mark.parametrize("spec", ["ur5_sphere.toml", "panda_plane.toml", "ur5_line.toml"])
+def test_commanded_feedforward_makes_the_force_loop_exact_off_the_reference(spec, law):
+    """With force_feedforward = "commanded" the nominal KKT multipliers are λd + Kλ ∫λ̃ (mnif)
+    or λd (computed torque) at states off the reference, tracking errors and all: the force
+    equation (9) is fed the acceleration the motion law commands. With the paper's "desired"
+    feed-forward they are off by J1⁻ᵀ M1*(ẍ2 − ẍ2d) (measured there: up to tens of N)."""
+    s = load_scenario(ROBOTS / spec)
+    dyn = s.dynamics
+    p = dyn.n - dyn.m
+    rng = np.random.default_rng(4)
+    part = dyn.ensure_partition(s.q0)
+    x20 = s.q0.take(part.p_idx)
+    ref = TaskReference(
+        CosineReference(x20, 0.2 * rng.normal(size=p), 1.3), ForceProfile(np.full(dyn.m, 7.0))
+    )
+    gains = gains_from_paper(1.5, np.diag(rng.uniform(2, 6, p)), np.diag(rng.uniform(3, 9, p)))
+    model = s.robot.model
+
+    def make(feedforward):
+        if law == "mnif":
+            rt = RobustTerm(4.0, 0.5, BoundaryLayer("constant"), "inertia")
+            return MnifController(dyn, ref, gains, 15.0, rt, 1000.0, force_feedforward=feedforward)
+        return ComputedTorqueController(dyn, ref, 80.0, 15.0, force_feedforward=feedforward)
+
+    commanded, desired = make("commanded"), make("desired")
+    commanded.reset(s.q0)
+    desired.reset(s.q0)
+    off = 0.0
+    for k in range(8):
+        t = 0.17 * k
+        sample = ref.motion.sample(t)
+        q = s.q0.copy()
+        q[part.p_idx] = sample.x + 0.03 * rng.normal(size=p)
+        q = dyn.solve_omega(q).q
+        v = tangent_velocity(dyn, q, sample.xd + 0.1 * rng.normal(size=p))
+        lam = rng.normal(size=dyn.m)
+        terms = dyn.compute(q, v)
+        J, gamma = terms.constraint.J, terms.constraint.gamma
+        before = commanded.integral.copy() if law == "mnif" else np.zeros(dyn.m)
+        out = commanded.step(t, q, v, lam)
+        kkt = solve_kkt(model, q, v, out.tau, J, gamma)
+        expected = out.lam_d.copy()
+        if law == "mnif":
+            expected += 15.0 * (before + (out.lam_d - lam) * commanded.dt)
+        np.testing.assert_allclose(kkt.lam, expected, rtol=1e-8, atol=1e-7)
+        paper = solve_kkt(model, q, v, desired.step(t, q, v, lam).tau, J, gamma)
+        off = max(off, float(np.abs(paper.lam - expected).max()))
+    assert off > 0.1  # the paper's feed-forward leaks the motion error into λ

@@ -49,3 +49,25 @@ def test_custom_surface_example_holds_the_tool_on_the_ellipsoid(tmp_path):
     assert np.max(np.abs(f)) <= 1e-9, np.max(np.abs(f))
     # The tool moved along the surface (the check is not passed by standing still).
     assert np.ptp(q, axis=0).max() > 0.05
+
+
+def test_arms_without_tuning_runs_the_readme_recipe():
+    """``python examples/arms_without_tuning.py --arms z1 so101`` prints the README table's rows:
+    the recipe's spec on arms no test was tuned for, ok with the defaults (the inertia-weighted
+    layer, the commanded feed-forward), with errors well inside the default tolerance."""
+    res = subprocess.run(
+        [sys.executable, str(EXAMPLES / "arms_without_tuning.py"), "--arms", "z1", "so101"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = [line for line in res.stdout.splitlines() if line.startswith(("| z1", "| so101"))]
+    assert len(rows) == 2, res.stdout
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[4] == "inertia" and cells[6] == "ok", row
+        final = float(cells[7].split("/")[1].split()[0])
+        assert final < 0.01, row  # rad, against the 0.05 rad tolerance

@@ -399,3 +399,37 @@ def test_a_contact_lost_during_the_force_ramp_says_so() -> None:
     after = contact_reason(event._replace(time=0.7), "link_eef: plane", lam_d=10.0, ramp_time=0.5)
     assert "raise the desired force" in after and "ramping" not in after
     assert "\n" not in during and "\n" not in after
+    # the commanded feed-forward is proposed only when it is not the one in use
+    paper = contact_reason(event._replace(time=0.7), "row", 10.0, 0.0, "desired")
+    assert 'force_feedforward = "commanded"' in paper
+    assert "force_feedforward" not in contact_reason(event, "row", 10.0, 0.0, "commanded")
+
+
+def test_a_contact_lost_to_the_papers_feedforward_names_the_commanded_one() -> None:
+    """The UR10 of examples/arms_without_tuning.py (the README's recipe) with the inertia-weighted
+    layer and (20)'s desired feed-forward: the motion law's catch-up at t = 0 (the reference
+    moves, the arm is at rest) pushes λ to 51 N and then through 0 at t ≈ 0.048 s; the reason
+    names force_feedforward = "commanded", with which the same run keeps the contact
+    (λ > 5 N over the first second)."""
+    import warnings
+
+    from constrained_control.experiment import build_experiment
+    from constrained_control.scenario import Scenario
+
+    from conftest import EXAMPLES, _import_example
+
+    recipe = _import_example("arms_without_tuning").recipe
+    results = {}
+    for feedforward in ("desired", "commanded"):
+        spec = recipe("ur10", "inertia", feedforward)
+        spec["simulation"] = {"duration": 1.0}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            exp = build_experiment(Scenario.from_dict(spec, base_dir=EXAMPLES))
+        results[feedforward] = exp.run()
+    lost = results["desired"]
+    assert lost.status == "contact_lost" and 0.0 < float(lost.log["t"][-1]) < 0.2, lost.reason
+    assert 'force_feedforward = "commanded"' in lost.reason and "\n" not in lost.reason
+    kept = results["commanded"]
+    assert kept.status == "ok", kept.reason
+    assert float(kept.log["lam"][1:, 0].min()) > 5.0

@@ -208,3 +208,121 @@ def test_sampled_loop_chatters_below_the_limit(alpha: float, m2: list[list[float
     chatter = sampled_loop(alpha, M2, dt, eps)
     assert chatter[-1] >= 1e3 * chatter[0]
     assert chatter[-100:].min() >= 0.5 * eps / RHO  # it keeps leaving the layer
+
+
+# ------------------------------------------------------- the inertia-weighted layer
+def random_inertia(rng: np.random.Generator, p: int, spread: float = 4.0) -> np.ndarray:
+    """A random SPD M2* with eigenvalues from 1 down to 10^-spread (a light wrist)."""
+    Q, _ = np.linalg.qr(rng.normal(size=(p, p)))
+    return (Q * np.logspace(0, -spread, p)) @ Q.T
+
+
+def test_inertia_term_is_the_euclidean_term_where_the_inertia_is_the_identity() -> None:
+    """Closed form: with M2* = L Lᵀ, τ22 = L τ̂(Lᵀ r) where τ̂ is (62) at ρ̂; M2* = I gives (62)."""
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        p = int(rng.integers(1, 8))
+        M = random_inertia(rng, p)
+        L = np.linalg.cholesky(M)
+        r = rng.normal(size=p) * 10.0 ** rng.uniform(-4, 1)
+        rho, eps, phi = rng.uniform(0.1, 20), rng.uniform(1e-3, 1), rng.uniform(0.05, 1)
+        got = robust_term(r, rho, eps, phi, M)
+        expected = L @ robust_term(L.T @ r, rho, eps, phi)
+        np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max())
+        np.testing.assert_array_equal(
+            robust_term(r, rho, eps, phi, np.eye(p)), robust_term(r, rho, eps, phi)
+        )
+    assert np.all(robust_term(np.zeros(3), 5.0, 0.1, 0.0, np.eye(3)) == 0.0)
+
+
+def test_inertia_term_keeps_corless_leitmann_assumptions() -> None:
+    """The proof's three facts, for every w with ‖w‖_{M⁻¹} ≤ ρ̂ (the bound (28) in the dual
+    norm): r·(τ22 + w) ≤ 0 outside the layer, ≤ εφ/4 inside (attained by the worst w at
+    ‖r‖_M = εφ/(2ρ̂)); ‖τ22‖_{M⁻¹} ≤ ρ̂; τ22 continuous across the layer's edge. M2* spans
+    four decades, as on the xArm7."""
+    rng = np.random.default_rng(12)
+    rho, eps = 3.0, 0.2
+    worst_inside = 0.0
+    for _ in range(2000):
+        p = int(rng.integers(2, 8))
+        M = random_inertia(rng, p)
+        Minv = np.linalg.inv(M)
+        r = rng.normal(size=p) * 10.0 ** rng.uniform(-3, 0)
+        nr = math.sqrt(r @ M @ r)
+        tau = robust_term(r, rho, eps, 1.0, M)
+        assert math.sqrt(tau @ Minv @ tau) <= rho * (1 + 1e-12)
+        w_star = rho * M @ r / nr  # the worst disturbance: r·w = ρ̂ ‖r‖_M
+        assert math.sqrt(w_star @ Minv @ w_star) == pytest.approx(rho, rel=1e-9)
+        u = rng.normal(size=p)
+        w_rand = rho * rng.uniform() * u / math.sqrt(u @ Minv @ u)
+        for w in (w_star, w_rand):
+            cross = float(r @ (tau + w))
+            if rho * nr > eps:
+                assert cross <= 1e-12 * rho * nr
+            else:
+                assert cross <= eps / 4.0 * (1 + 1e-12)
+                worst_inside = max(worst_inside, cross)
+        # at ‖r‖_M = ε/(2ρ̂) the worst w attains ε/4 exactly
+        r_half = r * (eps / (2 * rho * nr))
+        t_half = robust_term(r_half, rho, eps, 1.0, M)
+        w_half = rho * M @ r_half / math.sqrt(r_half @ M @ r_half)
+        assert float(r_half @ (t_half + w_half)) == pytest.approx(eps / 4.0, rel=1e-9)
+        # continuity at the edge ρ̂‖r‖_M = ε
+        edge = r * (eps / (rho * nr))
+        np.testing.assert_allclose(
+            robust_term(edge * (1 - 1e-9), rho, eps, 1.0, M),
+            robust_term(edge * (1 + 1e-9), rho, eps, 1.0, M),
+            rtol=1e-7,
+            atol=1e-12,
+        )
+    assert worst_inside > 0.0
+
+
+def sampled_loop_weighted(M2: np.ndarray, dt: float, epsilon: float, metric: str) -> np.ndarray:
+    """‖r_k‖ of the sampled loop of :func:`sampled_loop` (α = 1), with either metric, started
+    inside the layer along M2*'s lightest direction mixed with its heaviest."""
+    gamma = 5.0
+    term = RobustTerm(RHO, epsilon, BoundaryLayer("constant"), metric)  # type: ignore[arg-type]
+    Minv = np.linalg.inv(M2)
+    _, V = np.linalg.eigh(M2)
+    x = np.zeros(M2.shape[0])
+    v = (V[:, 0] + V[:, -1]) * 1e-4 * epsilon / RHO
+    norms = []
+    for _ in range(3000):
+        r = v + gamma * x
+        norms.append(float(np.linalg.norm(r)))
+        u = M2 @ (-gamma * v) + term(0.0, r, M2=M2)
+        a = Minv @ u
+        x, v = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+    return np.array(norms)
+
+
+@pytest.mark.parametrize("m2", [[[1.0]], [[1.3, 0.4], [0.4, 2.0]], [[1.0, 0.0], [0.0, 1e-4]]])
+def test_inertia_layer_limit_is_rho_hat_squared_dt_over_two(m2: list[list[float]]) -> None:
+    """In the coordinates where M2* = I the sampled limit is ρ̂²Δt/2 whatever M2*: stable at
+    1.1×, chattering at 0.9×. The Euclidean layer needs ρ²Δt/(2λmin): 10⁴ × wider on
+    diag(1, 1e-4), and chatters at the inertia layer's width."""
+    M2 = np.array(m2)
+    dt = 1e-3
+    limit = RHO**2 * dt / 2.0
+    stable = sampled_loop_weighted(M2, dt, 1.1 * limit, "inertia")
+    assert stable[-1] <= 1e-8 * stable[0]
+    chatter = sampled_loop_weighted(M2, dt, 0.9 * limit, "inertia")
+    assert chatter[-1] >= 1e3 * chatter[0]
+    lam = float(np.linalg.eigvalsh(M2)[0])
+    assert chattering_limit(1.0, RHO, dt, lam) == pytest.approx(limit / lam, rel=1e-12)
+    if lam < 0.5:
+        euclid = sampled_loop_weighted(M2, dt, 1.1 * limit, "euclidean")
+        assert euclid[-1] >= 1e3 * euclid[0]
+
+
+def test_inertia_metric_is_validated_and_needs_m2() -> None:
+    with pytest.raises(InvalidGains, match="unknown layer metric"):
+        RobustTerm(1.0, 0.1, metric="diagonal")  # type: ignore[arg-type]
+    term = RobustTerm(1.0, 0.1, BoundaryLayer("constant"), "inertia")
+    with pytest.raises(InvalidGains, match="needs M2"):
+        term(0.0, np.ones(2))
+    np.testing.assert_allclose(
+        term(0.0, np.ones(2), M2=np.diag([4.0, 1.0])),
+        robust_term(np.ones(2), 1.0, 0.1, 1.0, np.diag([4.0, 1.0])),
+    )

@@ -176,8 +176,10 @@ def test_rho_along_the_reference_is_the_online_bound() -> None:
 def test_xarm_wrist_is_named_with_the_trade_off() -> None:
     """xArm7 (example-robot-data), spec with no tuning: joint 7 carries λmin(M2*) = 1.37e-4
     kg m² (3.1e-3 without it), so the automatic layer is 23× what the other joints need; the
-    warning names joint7 and the numbers of each remedy."""
+    warning names joint7 and the numbers of each remedy, the inertia-weighted layer among
+    them. (The paper's Euclidean layer and a fixed ρ = 10 N m; the defaults have neither.)"""
     d = spec(XARM)
+    d["controller"]["robust"] = {"metric": "euclidean", "rho": 10.0}
     with pytest.warns(LightCoordinateWarning) as caught:
         exp = build_experiment(scenario(d, XARM), duration=1.0)
     auto = exp.description["layer_auto"]
@@ -196,36 +198,33 @@ def test_xarm_wrist_is_named_with_the_trade_off() -> None:
     assert f"{width_without:.3g}" in text
     rate = 1000.0 * auto["width"] / width_without
     assert f"{rate:.3g} Hz" in text
+    assert 'metric = "inertia"' in text
 
 
-def test_xarm_runs_stably_with_defaults_and_the_trade_off_holds() -> None:
-    """The issue's "done when": the xArm7 spec, no gains given, runs stably at 1 kHz with a
-    bounded error and no chattering (status poor_tracking: 0.071 rad is over the default
-    tolerance, as the warning foretells; locking joint7, the hint, makes it ok). The numbers
-    the warning promises for each remedy hold: locking
-    joint7 gives the layer it states (no warning then) and a smaller error; a 4× rate gives a
-    4× thinner layer (ℓ ∝ Δt, up to the (2 − Δt β) factor). Measured: 0.071 rad, 0.009 N;
-    locked: ε 32.6 against the promised 32.7, 0.011 rad; 4 kHz: ε 184 = 747/4.06."""
+def test_euclidean_layer_remedies_hold_on_the_xarm() -> None:
+    """The numbers the light-coordinate warning promises for each remedy hold (Euclidean
+    layer, ρ from the bounds): locking joint7 gives the layer it states (no warning then) and
+    a smaller error; a 4× rate gives a 4× thinner layer (ℓ ∝ Δt, up to the (2 − Δt β)
+    factor); a poor_tracking reason names joint7 and the thinner layer. Measured: 0.082 rad
+    poor_tracking; locked ε 1.25 as promised, 0.011 rad ok."""
     from constrained_control.outputs import compute_metrics
 
     d = spec(XARM)
-    with pytest.warns(LightCoordinateWarning):
-        exp = build_experiment(scenario(d, XARM))
-    assert exp.settings.duration == 10.0 and exp.settings.rate == 1000.0
+    d["controller"]["robust"] = {"metric": "euclidean"}
+    exp = build_experiment(scenario(d, XARM))
     auto = exp.description["layer_auto"]
     result = exp.run()
     m = compute_metrics(result, exp.scenario.robot.joint_names)
-    # stable and complete; its status is honest about the wide layer: the default tolerance
-    # (0.05 rad over the last 20 %) makes 0.071 rad poor_tracking, not a false ok
+    assert m["chattering_predicted_s"] is None and m["chattering_onset_s"] is None
     tolerance = exp.settings.position_tolerance
     assert m["status"] == ("ok" if m["position_error_final"] <= tolerance else "poor_tracking")
     if m["status"] == "poor_tracking":  # the reason names the cause and what would help
         assert "joint7" in result.reason and "light" in result.reason
         assert f"eps = {auto['width_without']:.3g}" in result.reason
-    assert m["position_error_final"] <= 0.1 and m["force_error_final"] <= 0.05
-    assert m["chattering_predicted_s"] is None and m["chattering_onset_s"] is None
+        assert 'metric = "inertia"' in result.reason
 
     locked = spec(XARM)
+    locked["controller"]["robust"] = {"metric": "euclidean"}
     locked["robot"]["locked_joints"] = ["joint7"]
     locked["initial"]["q"] = locked["initial"]["q"][:6]
     with warnings.catch_warnings():
@@ -237,10 +236,86 @@ def test_xarm_runs_stably_with_defaults_and_the_trade_off_holds() -> None:
     assert m7["position_error_final"] <= 0.5 * m["position_error_final"]
 
     fast = spec(XARM)
+    fast["controller"]["robust"] = {"metric": "euclidean"}
     fast["controller"]["rate"] = 4000.0
-    with pytest.warns(LightCoordinateWarning):
-        exp4 = build_experiment(scenario(fast, XARM))  # the same reference, walked only
+    exp4 = build_experiment(scenario(fast, XARM))  # the same reference, walked only
     assert exp4.controller.robust.epsilon == pytest.approx(auto["width"] / 4.0, rel=0.03)
+
+
+def test_xarm_runs_ok_with_defaults() -> None:
+    """The issue's "done when": the xArm7 spec, no gains given (so rho = "bounds", epsilon =
+    "auto", the inertia-weighted layer), runs ok at 1 kHz for 10 s with a bounded error and no
+    chattering, predicted or seen, and no light-coordinate warning (the weighted layer has no
+    light coordinate). Measured: 0.0043 rad, 0.009 N, ε = 0.11."""
+    from constrained_control.outputs import compute_metrics
+
+    d = spec(XARM)
+    assert set(d["controller"]) == {"kind"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LightCoordinateWarning)
+        exp = build_experiment(scenario(d, XARM))
+    assert exp.settings.duration == 10.0 and exp.settings.rate == 1000.0
+    assert exp.controller.robust.metric == "inertia" and exp.controller.rho_bound is not None
+    auto = exp.description["layer_auto"]
+    assert auto["metric"] == "inertia" and "light_coordinates" not in auto
+    result = exp.run()
+    m = compute_metrics(result, exp.scenario.robot.joint_names)
+    assert m["status"] == "ok", result.reason
+    assert m["position_error_final"] <= 0.2 * exp.settings.position_tolerance
+    assert m["force_error_final"] <= 0.05
+    assert m["chattering_predicted_s"] is None and m["chattering_onset_s"] is None
+
+
+def run_metric(path: Path, metric: str, **changes: Any) -> tuple[dict[str, Any], Any, Any]:
+    """Run ``path`` with epsilon = "auto" and the given layer metric; (metrics, exp, result)."""
+    from constrained_control.outputs import compute_metrics
+
+    d = spec(path)
+    robust = d["controller"].setdefault("robust", {})
+    robust.pop("epsilon", None)
+    robust["metric"] = metric
+    for key, value in changes.items():
+        robust[key] = value
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LightCoordinateWarning)
+        exp = build_experiment(scenario(d, path))
+        result = exp.run()
+    return compute_metrics(result, exp.scenario.robot.joint_names), exp, result
+
+
+@pytest.mark.parametrize(
+    ("path", "gain"),
+    [(XARM, 10.0), (ROBOTS / "panda_plane.toml", 1.15)],
+    ids=["xarm7", "panda"],
+)
+def test_inertia_layer_keeps_the_assumptions_and_lowers_the_error(path: Path, gain: float) -> None:
+    """The inertia-weighted layer against the paper's Euclidean layer, both automatic, on the
+    xArm7 (λmin(M2*) 1.4e-4 kg m²) and the Panda (with its sinusoidal disturbance). The proof's
+    assumptions hold on both runs: (i) ‖w‖ ≤ ρ in the layer's own norm (the online bound;
+    checked against the true plant's RNEA in test_controller), (ii) Corless–Leitmann's
+    r·(τ22 + w) ≤ εφ/4 with a bounded, continuous term (test_robust), (iii) a layer the sampled
+    loop realises: εφ above the sampled limit at every tick of the run, with no chattering
+    predicted or seen. The final error drops: measured xArm 0.082 → 0.0043 rad (19×), Panda
+    0.0128 → 0.0103 rad (1.24×); ``gain`` is the least factor asserted."""
+    errors = {}
+    for metric in ("euclidean", "inertia"):
+        m, exp, result = run_metric(path, metric)
+        errors[metric] = m["position_error_final"]
+        print(
+            path.name, metric, m["status"], f"eps {exp.controller.robust.epsilon:.3g}",
+            f"pos {m['position_error_final']:.3g}", f"force {m['force_error_final']:.3g}",
+            f"peak {max(m['torque_peak'].values()):.3g}",
+        )  # fmt: skip
+        assert m["chattering_predicted_s"] is None and m["chattering_onset_s"] is None, metric
+        assert result.log["t"][-1] >= exp.settings.duration - 2e-3, metric  # ran to the end
+        auto = exp.description["layer_auto"]
+        dt = 1.0 / exp.settings.rate
+        lam = 1.0 if metric == "inertia" else auto["lambda_min_M2"]
+        run_limit = result.log["rho"] ** 2 * dt / (lam * (2.0 - dt * auto["optimal_bandwidth"]))
+        assert np.all(result.log["width"] >= run_limit), metric
+        if metric == "inertia":
+            assert m["status"] == "ok", result.reason
+    assert errors["inertia"] * gain <= errors["euclidean"], errors
 
 
 def test_light_wrists_that_leave_a_useful_bound_do_not_warn() -> None:
@@ -251,6 +326,7 @@ def test_light_wrists_that_leave_a_useful_bound_do_not_warn() -> None:
     path = ROBOTS / "ur5_sphere.toml"
     d = spec(path)
     del d["controller"]["robust"]["epsilon"]
+    d["controller"]["robust"]["metric"] = "euclidean"
     with warnings.catch_warnings():
         warnings.simplefilter("error", LightCoordinateWarning)
         exp = build_experiment(scenario(d, path), duration=2.0)
@@ -378,3 +454,30 @@ def test_rinv_defaults_to_the_inertia() -> None:
     exp = build_experiment(scenario(d, path), duration=0.5)
     M2 = exp.scenario.dynamics.compute(exp.scenario.q0).M2
     np.testing.assert_allclose(exp.controller.gains.Rinv, 20.0 * M2, rtol=1e-12, atol=1e-14)
+
+
+def test_robot_defaults_and_the_papers() -> None:
+    """With nothing but kind = "mnif" the defaults are read from the robot: rho = "bounds",
+    epsilon = "auto", a constant layer, the inertia metric, the commanded force feed-forward.
+    A number for ε brings the paper's: the exponential layer, the Euclidean metric, (20)'s
+    desired feed-forward. Each can be set against its default, and reaches the controller."""
+    d = spec(XARM)
+    cs = validate_spec(d).controller
+    assert cs.robust.rho == "bounds" and cs.robust.epsilon == "auto"
+    assert (cs.robust.layer_kind, cs.robust.metric_kind) == ("constant", "inertia")
+    assert cs.feedforward_kind == "commanded"
+    d["controller"]["robust"] = {"epsilon": 0.1}
+    cs = validate_spec(d).controller
+    assert (cs.robust.layer_kind, cs.robust.metric_kind) == ("exponential", "euclidean")
+    assert cs.feedforward_kind == "desired"
+    d["controller"]["robust"] = {"metric": "euclidean"}
+    d["controller"]["force_feedforward"] = "desired"
+    exp = build_experiment(scenario(d, XARM), duration=0.2)
+    assert exp.controller.robust.metric == "euclidean"
+    assert exp.controller.force_feedforward == "desired"
+    assert exp.description["layer_metric"] == "euclidean"
+    assert exp.description["force_feedforward"] == "desired"
+    paper = validate_spec(spec(PAPER)).controller
+    assert paper.robust.metric_kind == "euclidean" and paper.feedforward_kind == "desired"
+    with pytest.raises(SpecError, match="metric"):
+        validate_spec({**spec(XARM), "controller": {"robust": {"metric": "diagonal"}}})

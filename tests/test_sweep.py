@@ -114,6 +114,9 @@ def box_spec(plant: dict[str, Any], **tables: Any) -> Any:
             }
         ],
         "plant": plant,
+        # a number that bounds the box (rho = "bounds", the default, is refused over ranges:
+        # test_rho_bounds_over_parameter_ranges_is_refused)
+        "controller": {"robust": {"rho": 10.0}},
         **tables,
     }
     return validate_spec(data, "box.toml")
@@ -193,6 +196,10 @@ def test_rho_bounds_over_parameter_ranges_is_refused() -> None:
         controller={"robust": {"rho": "bounds"}},
     )
     with pytest.raises(SpecError, match="rho = 'bounds' is computed for one plant"):
+        resolve_ranges(spec, 0)
+    # the default is "bounds" too, and the message says it was not written
+    spec = box_spec({"two_link": {"a": [0.8, 1.0], "b": 0.3, "c": 0.4}}, controller={})
+    with pytest.raises(SpecError, match=r"rho = 'bounds' \(the default\) is computed"):
         resolve_ranges(spec, 0)
 
 

@@ -490,6 +490,7 @@ def build_experiment(
         )
     description: dict[str, Any] = {
         "controller": kind,
+        "force_feedforward": cs.feedforward_kind,
         "plant_seed": plant_seed,
         "reference_max_cond_J1": worst_cond,
     }
@@ -501,7 +502,9 @@ def build_experiment(
     try:
         if kind == "computed_torque":
             ct = cs.computed_torque
-            ctrl = ComputedTorqueController(dyn, reference, ct.kp, ct.kd, cs.rate)
+            ctrl = ComputedTorqueController(
+                dyn, reference, ct.kp, ct.kd, cs.rate, force_feedforward=cs.feedforward_kind
+            )
             description.update(kp=ct.kp, kd=ct.kd)
         else:
             gains = build_gains(cs, p, where, dyn.compute(scenario.q0).M2)
@@ -526,15 +529,20 @@ def build_experiment(
             )  # fmt: skip
             if kind == "mnif":
                 layer = BoundaryLayer(rs.layer_kind, rs.rate, rs.floor)
-                robust = RobustTerm(rho0, epsilon, layer)
+                robust = RobustTerm(rho0, epsilon, layer, rs.metric_kind)
                 description.update(
-                    rho=rs.rho, epsilon=epsilon, layer=rs.layer_kind, layer_rate=rs.rate
+                    rho=rs.rho,
+                    epsilon=epsilon,
+                    layer=rs.layer_kind,
+                    layer_rate=rs.rate,
+                    layer_metric=rs.metric_kind,
                 )
                 if auto is not None:
                     description["layer_auto"] = auto.describe()
             ctrl = MnifController(
-                dyn, reference, gains, cs.force_gain, robust, cs.rate, bound, name=kind
-            )
+                dyn, reference, gains, cs.force_gain, robust, cs.rate, bound, name=kind,
+                force_feedforward=cs.feedforward_kind,
+            )  # fmt: skip
             ctrl.auto_layer = auto
             description.update(
                 alpha=gains.alpha,
@@ -613,9 +621,11 @@ def _sampled_layer(
     given = rs.epsilon if isinstance(rs.epsilon, float | int) else math.nan
     if kind not in ("mnif", "optimal"):
         return None, float(given)
+    metric = rs.metric_kind if kind == "mnif" else "euclidean"
     walk = walk_reference(
-        scenario.dynamics, reference, scenario.q0, duration, cs.rate, gains.Rinv, rho, bound
-    )
+        scenario.dynamics, reference, scenario.q0, duration, cs.rate, gains.Rinv, rho, bound,
+        metric=metric,
+    )  # fmt: skip
     if cs.Q is not None:
         form = "weights"
     else:

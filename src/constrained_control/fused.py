@@ -43,10 +43,17 @@ from constrained_control.constraint import (
     tool_vectors,
     write_rows,
 )
-from constrained_control.control.bounds import regressor_bound
+from constrained_control.control.bounds import (
+    inertia_weighted_bound,
+    inertia_weighted_rho,
+    regressor_bound,
+)
 from constrained_control.control.controller import (
+    FEEDFORWARD_COMMANDED,
     LAW_MNIF,
+    METRIC_INERTIA,
     assemble_torque,
+    commanded_feed_forward,
     computed_torque_law,
     controller_layout,
     feed_forward,
@@ -56,7 +63,11 @@ from constrained_control.control.controller import (
     remember_desired_configuration,
 )
 from constrained_control.control.force import force_loop_update
-from constrained_control.control.robust import layer_profile, robust_term_into
+from constrained_control.control.robust import (
+    layer_profile,
+    robust_term_inertia_into,
+    robust_term_into,
+)
 from constrained_control.errors import KernelStatus
 from constrained_control.layout import KERNEL
 from constrained_control.reduced import (
@@ -368,15 +379,33 @@ def controller_torque(t, H4, A6, V6, tau_d, Hd, G_d, Y, lam, ci, cf, w):
     if cc.flags[1] != 0:
         width = cc.epsilon[0] * layer_profile(cc.flags[3], cc.layer_rate[0], cc.layer_floor[0], t)
         rho = cc.rho[0]
-        if cc.flags[2] != 0:
+        inertia = cc.flags[4] == METRIC_INERTIA
+        if inertia:
+            if cc.flags[2] != 0:
+                rho = inertia_weighted_bound(
+                    rw.T2, rw.M2, Y, cc.theta, alpha, cc.margin[0], cc.disturbance_bound[0],
+                    ctl.L2, ctl.T2h,
+                )  # fmt: skip
+            else:
+                rho = inertia_weighted_rho(rho, rw.M2, ctl.L2, ctl.Mr)
+            if rho < 0.0:  # M2* not positive definite: NaN or a broken model
+                return NON_FINITE
+        elif cc.flags[2] != 0:
             rho = regressor_bound(rw.T2, Y, cc.theta, alpha, cc.margin[0], cc.disturbance_bound[0])
         ctl.rho[0] = rho
         if not (rho >= 0.0 and rho < np.inf):
             return INVALID_RHO
-        robust_term_into(ctl.r, rho, width, ctl.tau22)
+        if inertia:
+            robust_term_inertia_into(ctl.r, rw.M2, rho, width, ctl.Mr, ctl.tau22)
+        else:
+            robust_term_into(ctl.r, rho, width, ctl.tau22)
         predict_chattering(t, rw, cc, ctl, rho, width)
     ctl.rho[0] = rho
     ctl.width[0] = width
+    if cc.flags[5] == FEEDFORWARD_COMMANDED and not commanded_feed_forward(
+        rw, ctl, ctl.tau22, alpha
+    ):
+        return NON_FINITE
     if cc.flags[0] == LAW_MNIF:
         force_loop_update(ctl.integral, ctl.lam_d, lam, cc.dt[0], cc.force_gain[0], ctl.pi_f)
     else:

@@ -323,16 +323,34 @@ class RobustSpec(BaseModel):
     takes ``layer = "constant"`` (its default) or ``"exponential_floor"`` (the layer then
     starts at width/floor and shrinks to the width); a number gives ε directly, with the
     paper's ``layer = "exponential"`` as the default.
+
+    ``rho = "bounds"`` (the default) bounds ‖w‖ online from the joint-torque regressor over
+    the ``[plant]`` box and the ``[disturbance]`` bound (0 when the plant is the model); a
+    number fixes ρ [N m].
+
+    ``metric`` is the norm the layer is drawn in: ``"euclidean"`` is the paper's (62),
+    ``"inertia"`` weights it by M2* so that a light coordinate does not force a thick layer
+    on the heavy ones (conventions §4). The default is ``"inertia"`` with ``epsilon =
+    "auto"`` and the paper's ``"euclidean"`` with a number.
     """
 
     model_config = _CONFIG
-    rho: PositiveFloat | Literal["bounds"] = 10.0
+    rho: PositiveFloat | Literal["bounds"] = "bounds"
     epsilon: PositiveFloat | Literal["auto"] = "auto"
     layer: Literal["exponential", "constant", "exponential_floor"] | None = None
     rate: PositiveFloat = 1.0
     floor: NonNegative = 0.0
     margin: Annotated[float, Field(ge=1.0)] = 1.2
     epsilon_margin: Annotated[float, Field(gt=1.0, le=1e6)] = 2.0
+    metric: Literal["euclidean", "inertia"] | None = None
+
+    @property
+    def metric_kind(self) -> Literal["euclidean", "inertia"]:
+        """The layer's metric: as given, else ``"inertia"`` with ``epsilon = "auto"`` and the
+        paper's ``"euclidean"`` with a number."""
+        if self.metric is not None:
+            return self.metric
+        return "inertia" if self.epsilon == "auto" else "euclidean"
 
     @property
     def layer_kind(self) -> Literal["exponential", "constant", "exponential_floor"]:
@@ -377,6 +395,12 @@ class ControllerSpec(BaseModel):
     [1/s], the same closed-loop bandwidth M2*⁻¹R⁻¹ on every coordinate (what a robot with light
     wrists needs: a sampled loop is stable only while Δt λmax(M2*⁻¹R⁻¹) < 2); the other
     defaults are the paper's α = 1 and Γ = 5.
+
+    ``force_feedforward`` is the force loop's feed-forward: ``"desired"`` is the paper's (20),
+    the force equation (9) at the desired motion; ``"commanded"`` evaluates it at the measured
+    state and the acceleration the motion law commands, so that a motion error does not move
+    λ (in the nominal model λ = λd + Kλ ∫λ̃ then holds at every state). The default is
+    ``"commanded"`` with ``epsilon = "auto"`` and ``"desired"`` with a number.
     """
 
     model_config = _CONFIG
@@ -390,8 +414,17 @@ class ControllerSpec(BaseModel):
     Q: list[list[float]] | None = None
     R: MatrixLike | None = None
     force_gain: PositiveFloat = 20.0
+    force_feedforward: Literal["desired", "commanded"] | None = None
     robust: RobustSpec = RobustSpec()
     computed_torque: ComputedTorqueSpec = ComputedTorqueSpec()
+
+    @property
+    def feedforward_kind(self) -> Literal["desired", "commanded"]:
+        """The force feed-forward: as given, else ``"commanded"`` with ``epsilon = "auto"`` (the
+        defaults read from the robot) and the paper's ``"desired"`` (20) with a number."""
+        if self.force_feedforward is not None:
+            return self.force_feedforward
+        return "commanded" if self.robust.epsilon == "auto" else "desired"
 
     @model_validator(mode="after")
     def _one_gain_form(self) -> ControllerSpec:

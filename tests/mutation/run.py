@@ -15,11 +15,13 @@ Mutants:
 - for every kind that registers a third derivative ∇³h[a, b] (sphere, cylinder, the example's
   ellipsoid): that derivative made zero (a tool axis's γ and J̇ lose it);
 - in a copy of the sources: a 0.1 % perturbation of each of T2, Ṫ2, C2*, τ22 (the paper's
-  eqs. 7, 10 and 62), and a few more (M2*, G2*, the force loop's sign, the Cholesky factor
-  of the KKT solve, Baumgarte's sign, the drives' saturation and its order with the
-  disturbance, the one-sided contact's sign rule, its tolerance and where it is checked), the
-  sampled-stability limit of ``epsilon = "auto"`` and the chattering detector's amplitude;
-  the rows of a tool axis (the sign of their rotation
+  eqs. 7, 10 and 62), the inertia-weighted layer (its term off by 0.1 %, applied along r, its
+  norm squared, its normalised basis and its fixed-ρ conversion), the commanded force
+  feed-forward (its M1* ẍ2c off by 0.1 %, ẍ2c without τ22), and a few more (M2*, G2*, the
+  force loop's sign, the Cholesky factor of the KKT solve, Baumgarte's sign, the drives'
+  saturation and its order with the disturbance, the one-sided contact's sign rule, its
+  tolerance and where it is checked), the sampled-stability limit of ``epsilon = "auto"`` and
+  the chattering detector's amplitude; the rows of a tool axis (the sign of their rotation
   gradient, their third-derivative term, their rate term n × (ω × s)), the orientation rows'
   rate ((ω × s) × d) and the central differences standing in for a missing third derivative
   (their step).
@@ -57,6 +59,7 @@ TESTS = [
     "tests/test_constraint.py",
     "tests/test_reduced.py",
     "tests/test_robust.py",
+    "tests/test_bounds.py",
     "tests/test_controller.py",
     "tests/test_plant.py",
     "tests/test_two_link.py",
@@ -119,6 +122,55 @@ SOURCE_MUTANTS = [
         path="constrained_control/control/robust.py",
         old="out[i] = gain * r[i]",
         new="out[i] = 1.001 * gain * r[i]",
+    ),
+    Mutant(
+        "tau22-inertia",
+        "the inertia-weighted robust term off by 0.1 %",
+        path="constrained_control/control/robust.py",
+        old="out[i] = gain * Mr[i]",
+        new="out[i] = 1.001 * gain * Mr[i]",
+    ),
+    Mutant(
+        "tau22-inertia-unweighted",
+        "the inertia-weighted robust term applied along r instead of M2* r",
+        path="constrained_control/control/robust.py",
+        old="out[i] = gain * Mr[i]",
+        new="out[i] = gain * r[i]",
+    ),
+    Mutant(
+        "inertia-norm",
+        "‖r‖_M of the inertia-weighted layer computed as ‖r‖_M² (the square root dropped)",
+        path="constrained_control/control/robust.py",
+        old="norm_r = math.sqrt(rr) if rr > 0.0 else 0.0",
+        new="norm_r = rr",
+    ),
+    Mutant(
+        "inertia-basis",
+        "the inertia-normalised basis T2 L⁻ᵀ with one sub-diagonal term of L dropped",
+        path="constrained_control/control/bounds.py",
+        old="                t -= L[i, k] * T2h[r, k]",
+        new="                t -= 0.0 * L[i, k] * T2h[r, k]",
+    ),
+    Mutant(
+        "inertia-rho",
+        "the fixed ρ's conversion ρ √tr(M2*⁻¹) without the square root",
+        path="constrained_control/control/bounds.py",
+        old="    return rho * math.sqrt(total)",
+        new="    return rho * total",
+    ),
+    Mutant(
+        "feedforward-commanded",
+        "the commanded force feed-forward's M1* ẍ2c off by 0.1 %",
+        path="constrained_control/control/controller.py",
+        old="acc += rw.M1[i, j] * ctl.acc[j] + rw.C1[i, j]",
+        new="acc += 1.001 * rw.M1[i, j] * ctl.acc[j] + rw.C1[i, j]",
+    ),
+    Mutant(
+        "feedforward-commanded-robust",
+        "the commanded acceleration ẍ2c without the robust term τ22",
+        path="constrained_control/control/controller.py",
+        old="acc = ctl.u2[i] + tau2[i] / alpha - rw.G2[i]",
+        new="acc = ctl.u2[i] - rw.G2[i]",
     ),
     Mutant(
         "M2*",

@@ -13,6 +13,15 @@ reduced dynamics as :math:`\delta_2 = T_2^\top (p - Y\Delta\theta)` and the clos
                    + \|T_2\|_F\,\bar p\big)
 
 evaluated at the commanded acceleration, with a safety factor κ ≥ 1 (``margin``).
+
+For the inertia-weighted layer (``metric = "inertia"``, :mod:`~constrained_control.control.robust`)
+the bound is on :math:`\|w\|_{M^{-1}} = \|L^{-1} w\|` with :math:`M_2^* = L L^\top`. Since
+:math:`L^{-1} w = \alpha\,(T_2 L^{-\top})^\top (p - Y\Delta\theta)`, it is the same bound with
+the inertia-normalised tangent basis :math:`\hat T_2 = T_2 L^{-\top}` (for which
+:math:`\hat T_2^\top M \hat T_2 = I`) in place of T2 (:func:`inertia_weighted_bound`); a fixed ρ
+becomes :math:`\hat\rho = \rho\,\|L^{-1}\|_F = \rho\sqrt{\operatorname{tr} M_2^{*-1}} \ge
+\rho/\sqrt{\lambda_{\min}(M_2^*)}` (:func:`inertia_weighted_rho`). A light coordinate carries
+little of the regressor's torque, so ρ̂ stays near ρ/√λmax instead of ρ/√λmin.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ..linalg import cholesky
 from .gains import InvalidGains
 
 
@@ -47,7 +57,60 @@ def regressor_bound(T2, Y, theta_bound, alpha, margin, disturbance_bound):
     return margin * alpha * (math.sqrt(lumped) + math.sqrt(nt2) * disturbance_bound)
 
 
-__all__ = ["RegressorBound", "regressor_bound"]
+@njit(cache=True, inline="always", error_model="numpy")
+def inertia_normalised_basis(T2, L, T2h):
+    r""":math:`\hat T_2 = T_2 L^{-\top}` into ``T2h`` (n, p), L the lower Cholesky factor of
+    M2* (p, p): each row solves :math:`L\,\hat t = t` (forward substitution)."""
+    n, p = T2.shape[0], T2.shape[1]
+    for r in range(n):
+        for i in range(p):
+            t = T2[r, i]
+            for k in range(i):
+                t -= L[i, k] * T2h[r, k]
+            T2h[r, i] = t / L[i, i]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def inertia_weighted_bound(T2, M2, Y, theta_bound, alpha, margin, disturbance_bound, L, T2h):
+    r"""ρ̂ ≥ ‖w‖_{M⁻¹}: :func:`regressor_bound` on :math:`\hat T_2 = T_2 L^{-\top}`, M2* = L Lᵀ.
+
+    ``L`` (p, p) and ``T2h`` (n, p) are scratch (they receive L and T̂2). Returns −1.0 when M2*
+    is not positive definite (the caller reports it), else ρ̂ [N m /√(kg m²)].
+    """
+    if not cholesky(M2, L, False):
+        return -1.0
+    inertia_normalised_basis(T2, L, T2h)
+    return regressor_bound(T2h, Y, theta_bound, alpha, margin, disturbance_bound)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def inertia_weighted_rho(rho, M2, L, x):
+    r"""ρ̂ = ρ ‖L⁻¹‖_F = ρ √tr(M2*⁻¹) ≥ ‖w‖_{M⁻¹} for ‖w‖ ≤ ρ; ``L`` (p, p), ``x`` (p,)
+    scratch. Returns −1.0 when M2* is not positive definite."""
+    if not cholesky(M2, L, False):
+        return -1.0
+    p = M2.shape[0]
+    total = 0.0
+    for c in range(p):  # column c of L⁻¹: L x = e_c, x[i] = 0 for i < c
+        for i in range(p):
+            t = 1.0 if i == c else 0.0
+            if i < c:
+                x[i] = 0.0
+                continue
+            for k in range(c, i):
+                t -= L[i, k] * x[k]
+            x[i] = t / L[i, i]
+            total += x[i] * x[i]
+    return rho * math.sqrt(total)
+
+
+__all__ = [
+    "RegressorBound",
+    "inertia_normalised_basis",
+    "inertia_weighted_bound",
+    "inertia_weighted_rho",
+    "regressor_bound",
+]
 
 
 @dataclass(frozen=True, repr=False)
@@ -88,16 +151,21 @@ class RegressorBound:
         v: np.ndarray,
         qdd: np.ndarray,
         T2: np.ndarray,
+        M2: np.ndarray | None = None,
     ) -> float:
-        """ρ at a state and commanded joint acceleration qdd (nv,), T2 (nv, p)."""
+        """ρ at a state and commanded joint acceleration qdd (nv,), T2 (nv, p) [N m]; with
+        ``M2`` (p, p), ρ̂ ≥ ‖w‖_{M2*⁻¹} of the inertia-weighted layer [N m/√(kg m²)]."""
         Y = pin.computeJointTorqueRegressor(model, data, q, v, qdd)
-        return float(
-            regressor_bound(
-                np.ascontiguousarray(T2, dtype=float),
-                Y,
-                np.ascontiguousarray(self.theta_bound, dtype=float),
-                float(self.alpha),
-                float(self.margin),
-                float(self.disturbance_bound),
-            )
+        T2_ = np.ascontiguousarray(T2, dtype=float)
+        theta = np.ascontiguousarray(self.theta_bound, dtype=float)
+        args = (float(self.alpha), float(self.margin), float(self.disturbance_bound))
+        if M2 is None:
+            return float(regressor_bound(T2_, Y, theta, *args))
+        p = T2_.shape[1]
+        M = np.ascontiguousarray(0.5 * (M2 + np.transpose(M2)), dtype=float)
+        value = float(
+            inertia_weighted_bound(T2_, M, Y, theta, *args, np.zeros((p, p)), np.empty_like(T2_))
         )
+        if value < 0.0:
+            raise InvalidGains("robust_parameter", "M2* is not positive definite at this state")
+        return value

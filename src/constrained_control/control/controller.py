@@ -60,6 +60,7 @@ from ..constraint import (
 )
 from ..errors import KernelStatus, StateError
 from ..layout import allocate, take, take2
+from ..linalg import cholesky, solve_lower, solve_lower_transposed
 from ..reduced import (
     PartitionArrays,
     ReducedDynamics,
@@ -78,7 +79,7 @@ from .gains import (
     lyapunov_value,
     optimal_term_into,
 )
-from .robust import LAYER_CODES, RobustTerm
+from .robust import LAYER_CODES, METRIC_CODES, RobustTerm
 from .sampling import LayerFloor, chattering_advice
 
 __all__ = [
@@ -92,6 +93,12 @@ __all__ = [
 
 #: Laws of the fused step (``ControllerConstants.flags[0]``).
 LAW_MNIF, LAW_COMPUTED_TORQUE = 0, 1
+#: The inertia-weighted layer's code in ``ControllerConstants.flags[4]``.
+METRIC_INERTIA = METRIC_CODES["inertia"]
+#: The force feed-forward of (20) (``ControllerConstants.flags[5]``): the paper's M1* ẍ2d, or
+#: M1* times the commanded acceleration (:func:`commanded_feed_forward`).
+FEEDFORWARD_CODES = {"desired": 0, "commanded": 1}
+FEEDFORWARD_COMMANDED = FEEDFORWARD_CODES["commanded"]
 #: Tolerance [m] on ‖Φ(Ω(x2d))‖∞ for the desired configuration of the feed-forward. Ω(x2d)
 #: only enters G1*(x2d) = G(Ω(x2d))[q1]: 1e-9 m moves it by ‖∂G/∂q‖·1e-9 ≈ 1e-8 N m on these
 #: arms, and it lets the cubic extrapolation of the previous ticks' solutions pass without a
@@ -140,7 +147,8 @@ class ControllerConstants(NamedTuple):
     """The controller's constants (p position coordinates, m rows, nθ regressor columns).
 
     Attributes:
-        flags: (4,) law (LAW_*), robust term on, online ρ bound on, layer code.
+        flags: (6,) law (LAW_*), robust term on, online ρ bound on, layer code, layer metric
+            (``robust.METRIC_CODES``), force feed-forward (:data:`FEEDFORWARD_CODES`).
         alpha, dt, force_gain, kp, kd, rho, epsilon, layer_rate, layer_floor, margin,
             disturbance_bound, omega_tol, ramp_time: (1,) each: α, Δt [s], Kλ [1/s], the
             computed-torque gains, ρ [N m] (fixed), ε, the layer's rate and floor, the ρ
@@ -191,6 +199,9 @@ class ControllerWork(NamedTuple):
             chattering time is −1 until predicted.
         J1d, J1dinv: (m, m) J1 at Ω(x2d) and its inverse (the Newton iteration's).
         S: (p, p) scratch of the eigenvalue bisection.
+        L2, T2h, Mr: (p, p), (n, p), (p,) the inertia-weighted layer's Cholesky factor of M2*,
+            T2 L⁻ᵀ and M2* r (or the columns of L⁻¹).
+        acc: (p,) ẍ2c of the commanded feed-forward.
     """
 
     x2d: np.ndarray
@@ -228,6 +239,10 @@ class ControllerWork(NamedTuple):
     J1d: np.ndarray
     J1dinv: np.ndarray
     S: np.ndarray
+    L2: np.ndarray
+    T2h: np.ndarray
+    Mr: np.ndarray
+    acc: np.ndarray
 
 
 class ControllerArrays(NamedTuple):
@@ -246,7 +261,7 @@ class ControllerArrays(NamedTuple):
 @njit(cache=True, inline="always", error_model="numpy")
 def controller_constants(ci, cf, oi, of, p, m, nth):
     """Views of the controller's constants from (oi, of); returns (constants, oi, of)."""
-    flags, oi = take(ci, oi, 4)
+    flags, oi = take(ci, oi, 6)
     alpha, of = take(cf, of, 1)
     dt, of = take(cf, of, 1)
     force_gain, of = take(cf, of, 1)
@@ -329,6 +344,10 @@ def controller_work(w, ow, n, m, p):
     J1d, ow = take2(w, ow, m, m)
     J1dinv, ow = take2(w, ow, m, m)
     S, ow = take2(w, ow, p, p)
+    L2, ow = take2(w, ow, p, p)
+    T2h, ow = take2(w, ow, n, p)
+    Mr, ow = take(w, ow, p)
+    acc, ow = take(w, ow, p)
     ctl = ControllerWork(
         x2d,
         xd2d,
@@ -365,6 +384,10 @@ def controller_work(w, ow, n, m, p):
         J1d,
         J1dinv,
         S,
+        L2,
+        T2h,
+        Mr,
+        acc,
     )
     return ctl, ow
 
@@ -448,6 +471,40 @@ def feed_forward(rw, part, ctl, tau_d, G_d):
         for j in range(m):
             acc += rw.M[fi, part.f_idx[j]] * ctl.corr[j]
         ctl.inert[i] = tau_d[fi] - acc - rw.G[fi] + G_d[fi]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def commanded_feed_forward(rw, ctl, tau2, alpha):
+    r"""The feed-forward of ``force_feedforward = "commanded"`` into ``ctl.inert``: the force
+    equation (9) at the measured state and the acceleration the motion law commands,
+
+    .. math::
+
+        M_1^*(x_2)\,\ddot x_{2c} + C_1^*(x_2, \dot x_2)\,\dot x_2 + G_1^*(x_2), \qquad
+        \ddot x_{2c} = M_2^{*-1}(u_2^* + \tau_{22}/\alpha - C_2^*\dot x_2 - G_2^*),
+
+    in place of (20)'s :math:`M_1^*\ddot x_{2d} + C_1^*(x_2, \dot x_{2d})\dot x_{2d} +
+    G_1^*(x_{2d})`: in the nominal model λ = λd + Kλ ∫λ̃ then holds at every state, where (20)
+    adds :math:`J_1^{-\top}M_1^*(\ddot x_2 - \ddot x_{2d})` and the velocity and position
+    errors' terms. ``ctl.acc`` receives ẍ2c, ``ctl.L2`` the Cholesky factor of M2*. Returns
+    False when M2* is not positive definite."""
+    p = ctl.acc.shape[0]
+    m = ctl.inert.shape[0]
+    for i in range(p):
+        acc = ctl.u2[i] + tau2[i] / alpha - rw.G2[i]
+        for j in range(p):
+            acc -= rw.C2[i, j] * (ctl.xtd[j] + ctl.xd2d[j])
+        ctl.acc[i] = acc
+    if not cholesky(rw.M2, ctl.L2, False):
+        return False
+    solve_lower(ctl.L2, ctl.acc, ctl.acc)
+    solve_lower_transposed(ctl.L2, ctl.acc, ctl.acc)
+    for i in range(m):
+        acc = rw.G1[i]
+        for j in range(p):
+            acc += rw.M1[i, j] * ctl.acc[j] + rw.C1[i, j] * (ctl.xtd[j] + ctl.xd2d[j])
+        ctl.inert[i] = acc
+    return True
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -564,12 +621,17 @@ def smallest_eigenvalue(A, S):
 def predict_chattering(t, rw, cc, ctl, rho, width):
     r"""Record (once) the time at which εφ(t) falls below the sampled-stability limit
     :math:`\rho^2\Delta t/(2\lambda_{\min}(M_2^*))` (see robust.chattering_limit);
-    λmin(M2*) is refreshed every EIG_PERIOD ticks."""
+    λmin(M2*) is refreshed every EIG_PERIOD ticks. With the inertia-weighted layer the loop
+    is the Euclidean one in coordinates where M2* = I: the limit is :math:`\hat\rho^2\Delta
+    t/2`."""
     if ctl.chattering_time[0] >= 0.0:
         return
-    steps = int(ctl.steps[0])
-    if steps % EIG_PERIOD == 0 or not ctl.m2_min[0] > 0.0:
-        ctl.m2_min[0] = smallest_eigenvalue(rw.M2, ctl.S)
+    if cc.flags[4] == METRIC_INERTIA:
+        ctl.m2_min[0] = 1.0
+    else:
+        steps = int(ctl.steps[0])
+        if steps % EIG_PERIOD == 0 or not ctl.m2_min[0] > 0.0:
+            ctl.m2_min[0] = smallest_eigenvalue(rw.M2, ctl.S)
     lam = ctl.m2_min[0]
     if lam > 0.0:
         limit = rho * rho * cc.dt[0] / (2.0 * lam)
@@ -594,6 +656,7 @@ class _FusedStep:
     reference: TaskReference
     rate: float
     name: str
+    force_feedforward: str
     chattering_time: float | None
 
     def _build(
@@ -648,6 +711,8 @@ class _FusedStep:
         cc.flags[1] = 1 if robust is not None else 0
         cc.flags[2] = 1 if (robust is not None and bound is not None) else 0
         cc.flags[3] = LAYER_CODES[robust.layer.kind] if robust is not None else 0
+        cc.flags[4] = METRIC_CODES[robust.metric] if robust is not None else 0
+        cc.flags[5] = FEEDFORWARD_CODES[self.force_feedforward]
         g = self._gains
         cc.alpha[0] = g.alpha if g is not None else 1.0
         cc.dt[0] = self.dt
@@ -863,11 +928,20 @@ class _FusedStep:
             advice = "; " + chattering_advice(
                 self._robust, self.rate, width, limit, self._a.rw.M2.copy(), names, auto
             )
+        if self._robust is not None and self._robust.metric == "inertia":
+            what = (
+                f"the inertia-weighted layer's sampled-stability limit rho^^2 dt / 2 = "
+                f"{limit:.3g} (rho^ = {rho:.3g} N m/sqrt(kg m^2), the bound in the M2*^-1 norm)"
+            )
+        else:
+            what = (
+                f"the sampled-stability limit rho^2 dt / (2 lambda_min(M2*)) = {limit:.3g} "
+                f"(rho = {rho:.3g} N m, lambda_min(M2*) = {lam:.3g} kg m^2)"
+            )
         warnings.warn(
             f"t = {t:.3f} s: the robust term's boundary layer eps*phi(t) = {width:.3g} fell "
-            f"below the sampled-stability limit rho^2 dt / (2 lambda_min(M2*)) = {limit:.3g} "
-            f"(rho = {rho:.3g} N m, lambda_min(M2*) = {lam:.3g} kg m^2): the sampled controller "
-            f"will chatter once round-off has grown{advice}",
+            f"below {what}: the sampled controller will chatter once round-off has grown"
+            f"{advice}",
             ChatteringWarning,
             stacklevel=4,
         )
@@ -907,6 +981,8 @@ class MnifController(_FusedStep):
         auto_layer: The automatic layer (``epsilon = "auto"``,
             :func:`~constrained_control.control.sampling.layer_floor`) that set ``robust``'s ε,
             or None; it words the remedies of a :class:`ChatteringWarning`.
+        force_feedforward: ``"desired"`` (the paper's (20): M1* ẍ2d) or ``"commanded"`` (M1*
+            times the acceleration the motion law commands, :func:`commanded_feed_forward`).
 
     Attributes:
         chattering_time: Time [s] at which εφ(t) fell below the sampled-stability limit
@@ -922,6 +998,7 @@ class MnifController(_FusedStep):
     rho_bound: RegressorBound | None = None
     name: str = "mnif"
     auto_layer: LayerFloor | None = None
+    force_feedforward: str = "desired"
     chattering_time: float | None = field(default=None, init=False)
 
     def __repr__(self) -> str:
@@ -932,7 +1009,10 @@ class MnifController(_FusedStep):
         else:
             rho = "online bound" if self.rho_bound is not None else f"{rb.rho:g} N m"
             auto = " (auto)" if self.auto_layer is not None else ""
-            robust = f"rho = {rho}, eps = {rb.epsilon:.3g}{auto}, {rb.layer.kind} layer"
+            robust = (
+                f"rho = {rho}, eps = {rb.epsilon:.3g}{auto}, {rb.layer.kind} layer"
+                f"{', inertia metric' if rb.metric == 'inertia' else ''}"
+            )
         return (
             f"MnifController({self.name}: {self.dynamics.robot.name}, p = {g.p}, "
             f"{self.rate:g} Hz; alpha = {g.alpha:g}, K_lambda = {self.force_gain:g}; {robust})"
@@ -956,6 +1036,7 @@ class MnifController(_FusedStep):
                 "shape",
                 f"the reference moves {self.reference.motion.p} coordinates, the model has {p}",
             )
+        _check_feedforward(self.force_feedforward)
         self._build(LAW_MNIF, self.gains, self.force_gain, self.robust, self.rho_bound, 0.0, 0.0)
 
 
@@ -971,6 +1052,7 @@ class ComputedTorqueController(_FusedStep):
         kp: Position gain [1/s²].
         kd: Velocity gain [1/s].
         rate: Control rate [Hz].
+        force_feedforward: As :class:`MnifController`'s.
     """
 
     dynamics: ReducedDynamics
@@ -979,6 +1061,7 @@ class ComputedTorqueController(_FusedStep):
     kd: float = 20.0
     rate: float = 1000.0
     name: str = "computed_torque"
+    force_feedforward: str = "desired"
     chattering_time: float | None = field(default=None, init=False)
 
     def __repr__(self) -> str:
@@ -991,7 +1074,16 @@ class ComputedTorqueController(_FusedStep):
         for what, value in (("kp", self.kp), ("kd", self.kd), ("rate", self.rate)):
             if not (math.isfinite(value) and value > 0):
                 raise InvalidGains(what, f"computed-torque {what} must be > 0, got {value}")
+        _check_feedforward(self.force_feedforward)
         self._build(LAW_COMPUTED_TORQUE, None, 1.0, None, None, float(self.kp), float(self.kd))
+
+
+def _check_feedforward(value: str) -> None:
+    if value not in FEEDFORWARD_CODES:
+        raise InvalidGains(
+            "force_feedforward",
+            f"unknown force feed-forward {value!r}; valid: {', '.join(FEEDFORWARD_CODES)}",
+        )
 
 
 @dataclass(eq=False, repr=False)

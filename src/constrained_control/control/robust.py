@@ -19,6 +19,29 @@ sampled controller cannot realise (see :func:`chattering_limit`).
 
 Units (revolute joints): r [rad/s], ρ [N·m], μ and εφ [N·m·rad/s], τ22 [N·m]; τ22 enters the
 motion law (36) through :math:`T_{11}^{-1}`.
+
+**The inertia-weighted layer** (``metric = "inertia"``, conventions §4) is the same law in the
+coordinates where the reduced inertia is the identity. With the Cholesky factor
+:math:`M_2^* = L L^\top`, :math:`\hat r = L^\top r` and :math:`\hat w = L^{-1} w`:
+
+.. math::
+
+    \tau_{22}^* = L\,\hat\tau_{22}, \qquad \hat\tau_{22} = \begin{cases}
+        -\hat\rho\, \hat r/\|\hat r\| & \hat\rho\|\hat r\| > \varepsilon\varphi \\
+        -\hat\rho^2 \hat r/(\varepsilon\varphi) & \hat\rho\|\hat r\| \le \varepsilon\varphi
+    \end{cases}
+    \quad\text{i.e.}\quad
+    \tau_{22}^* = -\frac{\hat\rho}{\max(\|r\|_{M}, \varepsilon\varphi/\hat\rho)}\,M_2^* r,
+
+with :math:`\|r\|_M = \sqrt{r^\top M_2^* r}` and :math:`\hat\rho \ge \|w\|_{M^{-1}} =
+\sqrt{w^\top M_2^{*-1} w}` (28) in the dual norm. Since :math:`r^\top\tau_{22} =
+\hat r^\top\hat\tau_{22}` and :math:`r^\top w = \hat r^\top\hat w \le \|\hat r\|\,\hat\rho`,
+Corless–Leitmann's argument holds word for word: :math:`r^\top(\tau_{22} + w) \le 0` outside the
+layer and :math:`\le \varepsilon\varphi/4` inside, the term is continuous for φ > 0, and
+:math:`\|\tau_{22}\|_{M^{-1}} \le \hat\rho`. Inside the layer it is the gain
+:math:`(\hat\rho^2/\varepsilon\varphi)\,M_2^*`: the same bandwidth on every coordinate, where
+the Euclidean layer's gain :math:`(\rho^2/\varepsilon\varphi)\,I` is what the lightest coordinate
+admits, imposed on all.
 """
 
 from __future__ import annotations
@@ -33,13 +56,23 @@ from numpy.typing import NDArray
 
 from constrained_control.control.gains import InvalidGains
 
-__all__ = ["BoundaryLayer", "RobustTerm", "chattering_limit", "robust_term"]
+__all__ = [
+    "METRIC_CODES",
+    "BoundaryLayer",
+    "LayerMetric",
+    "RobustTerm",
+    "chattering_limit",
+    "robust_term",
+]
 
 FloatArray = NDArray[np.float64]
 LayerKind = Literal["exponential", "constant", "exponential_floor"]
 _KINDS = ("exponential", "constant", "exponential_floor")
 #: The code of each boundary-layer kind in the compiled loop.
 LAYER_CODES = {"constant": 0, "exponential": 1, "exponential_floor": 2}
+LayerMetric = Literal["euclidean", "inertia"]
+#: The code of each layer metric in the compiled loop (``ControllerConstants.flags[4]``).
+METRIC_CODES = {"euclidean": 0, "inertia": 1}
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -82,6 +115,41 @@ def robust_term_into(r, rho, width, out):
         gain = -rho * rho / width
     for i in range(p):
         out[i] = gain * r[i]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def robust_term_inertia_into(r, M2, rho, width, Mr, out):
+    r"""The inertia-weighted robust term (module docstring) into ``out`` (p,):
+
+    .. math::
+
+        \tau_{22}^* = \begin{cases}
+            -\hat\rho\, M_2^* r/\|r\|_M & \hat\rho\|r\|_M > \varepsilon\varphi \\
+            -\hat\rho^2 M_2^* r/(\varepsilon\varphi) & \hat\rho\|r\|_M \le \varepsilon\varphi
+        \end{cases}
+
+    with :math:`\|r\|_M^2 = r^\top M_2^* r`, ``width`` = εφ(t), ρ̂ the bound on
+    :math:`\|w\|_{M^{-1}}`; M2 (p, p) symmetric positive definite; ``Mr`` (p,) receives
+    :math:`M_2^* r`. r = 0 (or ρ̂ = 0) gives 0, also at φ = 0.
+    """
+    p = r.shape[0]
+    rr = 0.0
+    for i in range(p):
+        acc = 0.0
+        for j in range(p):
+            acc += M2[i, j] * r[j]
+        Mr[i] = acc
+        rr += r[i] * acc
+    norm_r = math.sqrt(rr) if rr > 0.0 else 0.0
+    norm_mu = rho * norm_r
+    if norm_mu > width:
+        gain = -rho / norm_r
+    elif norm_mu == 0.0:
+        gain = 0.0
+    else:
+        gain = -rho * rho / width
+    for i in range(p):
+        out[i] = gain * Mr[i]
 
 
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
@@ -173,8 +241,10 @@ class BoundaryLayer:
         return float(layer_profile(LAYER_CODES[self.kind], self.rate, self.floor, float(t)))
 
 
-def robust_term(r: FloatArray, rho: float, epsilon: float, phi: float) -> FloatArray:
-    r"""The robust term τ22 of eq. (62) with μ = ρ r.
+def robust_term(
+    r: FloatArray, rho: float, epsilon: float, phi: float, M2: FloatArray | None = None
+) -> FloatArray:
+    r"""The robust term τ22 of eq. (62) with μ = ρ r (with ``M2``: the inertia-weighted layer).
 
     .. math::
 
@@ -192,13 +262,20 @@ def robust_term(r: FloatArray, rho: float, epsilon: float, phi: float) -> FloatA
         rho: ρ ≥ 0, the bound (28) on ‖w‖ [N·m].
         epsilon: ε > 0, the boundary-layer width [N·m·rad/s].
         phi: φ(t) ∈ [0, 1], the boundary-layer profile at this time.
+        M2: ``(p, p)`` M2*(q) [kg·m²] for the inertia-weighted layer (module docstring; ρ is
+            then ρ̂, the bound on ‖w‖ in the M2*⁻¹ norm [N·m/√(kg·m²)]); None for (62).
 
     Returns:
         ``(p,)`` τ22 [N·m] (a new array).
     """
     r_ = np.ascontiguousarray(r, dtype=float)
     out = np.empty(r_.size)
-    robust_term_into(r_, float(rho), float(epsilon) * float(phi), out)
+    width = float(epsilon) * float(phi)
+    if M2 is None:
+        robust_term_into(r_, float(rho), width, out)
+    else:
+        M = np.ascontiguousarray(M2, dtype=float)
+        robust_term_inertia_into(r_, M, float(rho), width, np.empty(r_.size), out)
     return out
 
 
@@ -250,21 +327,32 @@ class RobustTerm:
     """The robust term (62) with its parameters, callable per control step.
 
     Attributes:
-        rho: ρ ≥ 0, the bound (28) on ‖w‖ [N·m]; overridable per call.
+        rho: ρ ≥ 0, the bound (28) on ‖w‖ [N·m]; overridable per call. With the inertia
+            metric the loop converts it to ρ̂ = ρ √tr(M2*⁻¹) ≥ ‖w‖_{M⁻¹} (or bounds ρ̂ from the
+            regressor directly, :func:`~constrained_control.control.bounds.regressor_bound`).
         epsilon: ε > 0, the boundary-layer width (the paper: ε0 = 0.1) [N·m·rad/s].
         layer: The profile φ(t) (default: the paper's e^(−t)).
+        metric: ``"euclidean"`` (the paper's (62)) or ``"inertia"`` (the layer weighted by
+            M2*, module docstring).
 
     Raises:
-        InvalidGains: ``condition="robust_parameter"`` when ε ≤ 0 or ρ < 0 (or not finite).
+        InvalidGains: ``condition="robust_parameter"`` when ε ≤ 0 or ρ < 0 (or not finite),
+            or on an unknown metric.
     """
 
     rho: float
     epsilon: float
     layer: BoundaryLayer = field(default_factory=BoundaryLayer)
+    metric: LayerMetric = "euclidean"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rho", _positive("rho", self.rho, allow_zero=True))
         object.__setattr__(self, "epsilon", _positive("epsilon", self.epsilon))
+        if self.metric not in METRIC_CODES:
+            raise InvalidGains(
+                "robust_parameter",
+                f"unknown layer metric {self.metric!r}; valid metrics: {', '.join(METRIC_CODES)}",
+            )
         if not isinstance(self.layer, BoundaryLayer):
             raise InvalidGains(
                 "boundary_layer",
@@ -275,13 +363,17 @@ class RobustTerm:
         """The layer width εφ(t) [N·m·rad/s]."""
         return self.epsilon * self.layer.phi(t)
 
-    def __call__(self, t: float, r: FloatArray, rho: float | None = None) -> FloatArray:
+    def __call__(
+        self, t: float, r: FloatArray, rho: float | None = None, M2: FloatArray | None = None
+    ) -> FloatArray:
         """τ22 at time t (eq. 62).
 
         Args:
             t: Time [s].
             r: ``(p,)`` float array, the filtered error (eq. 25) [rad/s].
-            rho: Optional per-step ρ ≥ 0 (an online bound); defaults to ``self.rho``.
+            rho: Optional per-step ρ ≥ 0 (an online bound); defaults to ``self.rho`` (for the
+                inertia metric: ρ̂, the bound in the M2*⁻¹ norm).
+            M2: ``(p, p)`` M2*(q), needed by the inertia metric (ignored by the Euclidean one).
 
         Returns:
             ``(p,)`` τ22 [N·m].
@@ -295,4 +387,11 @@ class RobustTerm:
             raise InvalidGains(
                 "robust_parameter", f"rho = {rho!r} is invalid; rho must be finite and ≥ 0"
             )
+        if self.metric == "inertia":
+            if M2 is None:
+                raise InvalidGains(
+                    "robust_parameter",
+                    'the inertia-weighted layer needs M2*: pass M2, or use metric = "euclidean"',
+                )
+            return robust_term(r, rho, self.epsilon, self.layer.phi(t), M2)
         return robust_term(r, rho, self.epsilon, self.layer.phi(t))

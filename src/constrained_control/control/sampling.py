@@ -36,7 +36,22 @@ coordinates whose locking would thin the layer :data:`LIGHT_RATIO` = 10 times or
 divergence limit ``[simulation] max_position_error``: the robust term then guarantees nothing.
 The warning states the trade-off in numbers: a higher rate (ℓ ∝ Δt), locking those joints (the
 M2* of the locked robot is the principal submatrix without them: T2's other columns are
-unchanged), or the wide layer.
+unchanged), the inertia-weighted layer, or the wide layer.
+
+**The inertia-weighted layer** (``metric = "inertia"``,
+:mod:`~constrained_control.control.robust`) is the Euclidean layer in the coordinates
+:math:`\hat r = L^\top r` where M2* = L Lᵀ is the identity; there the closed loop inside the
+layer is :math:`\dot{\hat r} = -(\hat R^{-1} + \tfrac{\hat\rho^2}{\varepsilon\varphi} I)\hat r`
+with :math:`\hat R^{-1} = L^{-1}R^{-1}L^{-\top}` (the same eigenvalues as M2*⁻¹R⁻¹), so the
+limit is the one above with λmin = 1 and ρ̂ (the bound on ‖w‖ in the M2*⁻¹ norm):
+
+.. math:: \hat\ell = \frac{\hat\rho^2\,\Delta t}{2 - \Delta t\,\beta}.
+
+At κ times it the gain inside the layer is :math:`(2 - \Delta t\beta)/(\kappa\Delta t)\,M_2^*`
+(≈ 1000 M2* /s at 1 kHz, κ = 2) on every coordinate, where the Euclidean layer's is
+:math:`\lambda_{\min}(M_2^*)(2 - \Delta t\beta)/(\kappa\Delta t)\,I`: the lightest
+coordinate's gain imposed on all. No coordinate is then too light (:func:`light_coordinates`
+returns None): a light coordinate only carries less of ρ̂.
 """
 
 from __future__ import annotations
@@ -50,6 +65,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import InvalidGains
+from .bounds import inertia_weighted_rho
 
 if TYPE_CHECKING:
     from ..reduced import ReducedDynamics
@@ -82,6 +98,8 @@ LIGHT_RATIO = 10.0
 SAMPLES = 200
 #: Most coordinates named as one light set.
 MAX_LIGHT = 3
+#: The automatic width when ρ = 0 along the whole reference (the robust term is then zero).
+ZERO_RHO_WIDTH = 1.0
 
 
 class SampledStabilityWarning(UserWarning):
@@ -125,6 +143,8 @@ class ReferenceWalk:
         Rinv: (p, p) the optimal term's gain R⁻¹.
         dt: The control period [s].
         names: The position coordinates' joint names (p,).
+        metric: The layer's metric; for ``"inertia"`` ``rho`` is ρ̂, the bound on ‖w‖ in the
+            M2*⁻¹ norm [N m/√(kg m²)].
     """
 
     times: np.ndarray
@@ -134,6 +154,7 @@ class ReferenceWalk:
     Rinv: np.ndarray
     dt: float
     names: tuple[str, ...]
+    metric: str = "euclidean"
 
     def __repr__(self) -> str:
         return (
@@ -151,6 +172,11 @@ class ReferenceWalk:
         other position coordinates are locked (M2* and R⁻¹ restricted to ``keep``)."""
         out = np.empty(len(self.times))
         for i, M in enumerate(self.M2):
+            if self.metric == "inertia":  # λmin = 1 where M2* = I (module docstring)
+                if keep is not None:
+                    raise ValueError("locking applies to the Euclidean layer only")
+                out[i] = sampled_limit(float(self.rho[i]), self.dt, 1.0, float(self.beta[i]))
+                continue
             if keep is None:
                 lam, beta = float(np.linalg.eigvalsh(M)[0]), float(self.beta[i])
             else:
@@ -178,6 +204,7 @@ def walk_reference(
     rho: float,
     bound: RegressorBound | None = None,
     samples: int = SAMPLES,
+    metric: str = "euclidean",
 ) -> ReferenceWalk:
     """Follow Ω(x2d(t)) over the run and read M2*, ρ and λmax(M2*⁻¹R⁻¹) there.
 
@@ -191,6 +218,9 @@ def walk_reference(
         rho: ρ [N m] when fixed (ignored with ``bound``).
         bound: The online bound of ``rho = "bounds"``, evaluated at (q, T2 ẋ2d, T2 ẍ2d + Ṫ2 ẋ2d).
         samples: Number of equally spaced times in [0, duration].
+        metric: The layer's metric: ``"inertia"`` reads ρ̂, the bound in the M2*⁻¹ norm
+            (:func:`~constrained_control.control.bounds.inertia_weighted_bound`, or
+            ρ √tr(M2*⁻¹) for a fixed ρ).
 
     Returns:
         The :class:`ReferenceWalk`.
@@ -212,9 +242,13 @@ def walk_reference(
         M2 = 0.5 * (terms.M2 + terms.M2.T)
         M2s.append(M2)
         betas.append(_bandwidth(Rinv, M2))
+        inertia = metric == "inertia"
         if bound is not None:
             qdd = terms.T2 @ s.xdd + terms.dT2 @ s.xd
-            rhos.append(bound.compute(model, data, q, v, qdd, terms.T2))
+            rhos.append(bound.compute(model, data, q, v, qdd, terms.T2, M2 if inertia else None))
+        elif inertia:
+            p = M2.shape[0]
+            rhos.append(float(inertia_weighted_rho(float(rho), M2, np.zeros((p, p)), np.zeros(p))))
         else:
             rhos.append(float(rho))
     return ReferenceWalk(
@@ -225,6 +259,7 @@ def walk_reference(
         Rinv,
         1.0 / float(rate),
         tuple(part.position_names),
+        metric,
     )
 
 
@@ -259,6 +294,8 @@ def light_coordinates(walk: ReferenceWalk, ratio: float = LIGHT_RATIO) -> LightC
         The first set that qualifies, or None (also when fewer than 2 coordinates move).
     """
     p = len(walk.names)
+    if walk.metric == "inertia":  # no coordinate sets the layer for the others
+        return None
     limits = walk.limits()
     worst = float(limits.max())
     if p < 2 or not math.isfinite(worst):
@@ -294,6 +331,9 @@ class LayerFloor:
         rate: The control rate [Hz].
         gamma_min: λmin(sym Γ) [1/s] of the filter r = αẋ̃2 + Γx̃2 (inf when not given).
         light: The coordinates too light for this rate, or None.
+        metric: The layer's metric. For ``"inertia"``, ``rho`` is ρ̂ [N m/√(kg m²)],
+            ``lambda_min`` the smallest λmin(M2*) along the reference, and the limit ρ̂²Δt/(2 −
+            Δtβ).
     """
 
     width: float
@@ -306,12 +346,19 @@ class LayerFloor:
     rate: float
     gamma_min: float = math.inf
     light: LightCoordinates | None = None
+    metric: str = "euclidean"
 
     def r_bound(self, width: float | None = None) -> float:
         """Corless–Leitmann's ultimate bound on ‖r‖ inside a layer of ``width`` (this one's by
-        default): ε/ρ [rad/s] (0 when ρ = 0)."""
+        default): ε/ρ [rad/s] (0 when ρ = 0). For the inertia metric the bound ε/ρ̂ is on
+        ‖r‖_M = √(rᵀM2*r); in the Euclidean norm it is ε/(ρ̂ √λmin(M2*)) at worst (a light
+        coordinate's share; a heavy one's is √(λmin/λ) times smaller)."""
         w = self.width if width is None else width
-        return w / self.rho if self.rho > 0.0 else 0.0
+        if not self.rho > 0.0:
+            return 0.0
+        if self.metric == "inertia":
+            return w / (self.rho * math.sqrt(self.lambda_min))
+        return w / self.rho
 
     def position_bound(self, width: float | None = None) -> float:
         """The bound it gives on ‖x̃2‖: ‖r‖ ≤ R and dx̃2/dt = (r − Γx̃2)/α give
@@ -328,6 +375,7 @@ class LayerFloor:
         """A JSON-friendly summary (``metrics.json``'s ``run.layer_auto``)."""
         out: dict[str, Any] = {
             "epsilon": "auto",
+            "metric": self.metric,
             "width": self.width,
             "margin": self.margin,
             "sampled_limit": self.limit,
@@ -374,7 +422,8 @@ class LayerFloor:
         return (
             f"lock {names} ([robot] locked_joints = [{locked}]: eps = {thin:.3g}, |x2 - x2d| <= "
             f"{self.position_bound(thin):.3g}), or a rate of {self.rate * light.ratio:.3g} Hz "
-            f"(the same eps = {thin:.3g})"
+            f'(the same eps = {thin:.3g}), or [controller.robust] metric = "inertia" (a layer '
+            f"weighted by M2*: a light coordinate no longer thickens it for the others)"
         )
 
     def poor_tracking_hint(self) -> str:
@@ -412,7 +461,10 @@ def layer_floor(
     limits = walk.limits()
     k = int(np.argmax(limits))
     limit = float(limits[k])
-    lam = float(np.linalg.eigvalsh(walk.M2[k])[0])
+    if walk.metric == "inertia":
+        lam = float(walk.lambda_min.min())
+    else:
+        lam = float(np.linalg.eigvalsh(walk.M2[k])[0])
     if not math.isfinite(limit):
         raise InvalidGains(
             "sampled_stability",
@@ -424,8 +476,11 @@ def layer_floor(
     if gamma is not None:
         G = np.asarray(gamma, dtype=float)
         gamma_min = float(np.linalg.eigvalsh(0.5 * (G + G.T))[0])
+    # ρ = 0 on the whole reference (no [plant] box, no disturbance bound): the robust term is
+    # zero whatever ε, so any positive width is exact; 1 keeps the number readable.
+    width = margin * limit if limit > 0.0 else ZERO_RHO_WIDTH
     return LayerFloor(
-        width=margin * limit,
+        width=width,
         margin=margin,
         limit=limit,
         time=float(walk.times[k]),
@@ -435,6 +490,7 @@ def layer_floor(
         rate=float(rate),
         gamma_min=gamma_min,
         light=light_coordinates(walk),
+        metric=walk.metric,
     )
 
 
@@ -560,9 +616,13 @@ def chattering_remedies(
         j = int(np.argmax(np.abs(V[:, 0])))
         keep = [i for i in range(M2.shape[0]) if i != j]
         lam_without = float(np.linalg.eigvalsh(M2[np.ix_(keep, keep)])[0])
-        if lam_without >= 2.0 * float(w[0]):
+        if lam_without >= 2.0 * float(w[0]) and robust.metric == "euclidean":
             helps.append(
                 f"locking {names[j]} (lambda_min(M2*) = {w[0]:.3g} kg m^2 with it, "
                 f"{lam_without:.3g} without: a {lam_without / w[0]:.3g} x thinner layer)"
+            )
+            helps.append(
+                f'[controller.robust] metric = "inertia" (a layer weighted by M2*, which '
+                f"{names[j]} no longer thickens for the others)"
             )
     return helps

@@ -205,7 +205,11 @@ def contact_sides(
 
 
 def contact_reason(
-    event: ContactEvent, label: str, lam_d: float | None = None, ramp_time: float = 0.0
+    event: ContactEvent,
+    label: str,
+    lam_d: float | None = None,
+    ramp_time: float = 0.0,
+    feedforward: str | None = None,
 ) -> str:
     """The one-line reason of a ``contact_lost`` run.
 
@@ -216,6 +220,9 @@ def contact_reason(
         ramp_time: The desired force's ramp [s] (``force_ramp``): a loss during the ramp is
             named as such, since a ramp from 0 N leaves a one-sided contact no preload against
             the model's error at the first commands.
+        feedforward: The controller's ``force_feedforward``: with the paper's ``"desired"``
+            a motion transient moves λ in the nominal model too, and ``"commanded"`` is named
+            as a remedy.
     """
     if ramp_time > 0.0 and event.time < ramp_time and lam_d is not None:
         fix = (
@@ -226,6 +233,11 @@ def contact_reason(
         )
     else:
         fix = "raise the desired force, or set bilateral = true for a slot or a rail"
+    if feedforward == "desired":
+        fix += (
+            '; [controller] force_feedforward = "commanded" keeps the motion law\'s '
+            "transients out of lambda (the paper's (20) feeds forward the desired motion)"
+        )
     return (
         f"t = {event.time:.3f} s: contact lost on row {event.row} ({label}): lambda = "
         f"{event.lam:.3g} N would pull (the surface only pushes, s lambda >= 0 with s = "

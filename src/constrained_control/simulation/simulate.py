@@ -395,6 +395,7 @@ def simulate(
                         row_labels[event.row],
                         None if force is None else float(force.sample(event.time)[event.row]),
                         0.0 if force is None else float(force.ramp_time),
+                        getattr(controller, "force_feedforward", None),
                     ),
                 )
                 break

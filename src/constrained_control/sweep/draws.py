@@ -139,12 +139,14 @@ def resolve_ranges(spec: ScenarioSpec, seed: int, where: str = "<dict>") -> Draw
     box = [p for p in plant_box(spec) if p not in ("mass_scale", "inertia_scale", "com_offset")]
     if ds.scale is not None:
         box.append("disturbance scale")
-    if box and spec.controller.robust.rho == "bounds":
+    robust = spec.controller.robust
+    if box and robust.rho == "bounds":
+        default = "" if "rho" in robust.model_fields_set else " (the default)"
         raise SpecError(
             where,
             "[controller.robust]",
-            f"rho = 'bounds' is computed for one plant and disturbance, not over the ranges of "
-            f"{', '.join(box)}; give rho as a number [N m] that bounds the whole box",
+            f"rho = 'bounds'{default} is computed for one plant and disturbance, not over the "
+            f"ranges of {', '.join(box)}; give rho as a number [N m] that bounds the whole box",
         )
     rng = np.random.default_rng([seed, RANGE_STREAM])
     params: dict[str, float] = {}
