@@ -68,6 +68,33 @@ def test_paper_arm_torque_equals_section_iv_closed_form():
         np.testing.assert_allclose(tau, [u2, u1], rtol=1e-10, atol=1e-10)
 
 
+def random_task(spec, seed):
+    """(scenario, dynamics, partition, reference, gains, rng): a cosine of random amplitudes on
+    the position coordinates from x2(q0), λd = 7 N, random diagonal Γ and R⁻¹, α = 1.5."""
+    s = load_scenario(ROBOTS / spec)
+    dyn = s.dynamics
+    p = dyn.n - dyn.m
+    rng = np.random.default_rng(seed)
+    part = dyn.ensure_partition(s.q0)
+    x20 = s.q0.take(part.p_idx)
+    ref = TaskReference(
+        CosineReference(x20, 0.2 * rng.normal(size=p), 1.3), ForceProfile(np.full(dyn.m, 7.0))
+    )
+    gains = gains_from_paper(1.5, np.diag(rng.uniform(2, 6, p)), np.diag(rng.uniform(3, 9, p)))
+    return s, dyn, part, ref, gains, rng
+
+
+def state_near(dyn, q0, part, sample, rng, dx, dv):
+    """(q, v, ẋ2) on the manifold near the reference sample: x2 = x2d + dx·N(0, 1), ẋ2 = ẋ2d +
+    dv·N(0, 1), q = Ω(x2) from q0 and v = T2 ẋ2."""
+    p = sample.x.size
+    q = q0.copy()
+    q[part.p_idx] = sample.x + dx * rng.normal(size=p)
+    q = dyn.solve_omega(q).q
+    xd2 = sample.xd + dv * rng.normal(size=p)
+    return q, tangent_velocity(dyn, q, xd2), xd2
+
+
 @pytest.mark.filterwarnings("ignore::constrained_control.control.controller.ChatteringWarning")
 @pytest.mark.parametrize("metric", ["euclidean", "inertia"])
 @pytest.mark.parametrize("spec", ["ur5_sphere.toml", "panda_plane.toml", "ur5_line.toml"])
@@ -76,16 +103,7 @@ def test_closed_loop_identities_on_the_nominal_model(spec, metric):
     reference, λ = λd + Kλ ∫λ̃ (eqs. 21, 36-37 with w = 0). For the inertia-weighted layer
     τ22 = −ρ̂ M2* r / max(‖r‖_M, ε/ρ̂) with ρ̂ = ρ √tr(M2*⁻¹), M2* from the reduced model at the
     state: the loop's term, read back through the physics."""
-    s = load_scenario(ROBOTS / spec)
-    dyn = s.dynamics
-    p = dyn.n - dyn.m
-    rng = np.random.default_rng(1)
-    part = dyn.ensure_partition(s.q0)
-    x20 = s.q0.take(part.p_idx)
-    ref = TaskReference(
-        CosineReference(x20, 0.2 * rng.normal(size=p), 1.3), ForceProfile(np.full(dyn.m, 7.0))
-    )
-    gains = gains_from_paper(1.5, np.diag(rng.uniform(2, 6, p)), np.diag(rng.uniform(3, 9, p)))
+    s, dyn, part, ref, gains, rng = random_task(spec, 1)
     rt = RobustTerm(4.0, 0.5, BoundaryLayer("constant"), metric)
     c = MnifController(dyn, ref, gains, 15.0, rt, 1000.0)
     c.reset(s.q0)
@@ -93,11 +111,7 @@ def test_closed_loop_identities_on_the_nominal_model(spec, metric):
     for k in range(10):
         t = 0.21 * k
         sample = ref.motion.sample(t)
-        q = s.q0.copy()
-        q[part.p_idx] = sample.x + 0.02 * rng.normal(size=p)
-        q = dyn.solve_omega(q).q
-        xd2 = sample.xd + 0.05 * rng.normal(size=p)
-        v = tangent_velocity(dyn, q, xd2)
+        q, v, xd2 = state_near(dyn, s.q0, part, sample, rng, 0.02, 0.05)
         lam = rng.normal(size=dyn.m)
         out = c.step(t, q, v, lam)
         terms = dyn.compute(q, v)
@@ -246,16 +260,7 @@ def test_commanded_feedforward_makes_the_force_loop_exact_off_the_reference(spec
     or λd (computed torque) at states off the reference, tracking errors and all: the force
     equation (9) is fed the acceleration the motion law commands. With the paper's "desired"
     feed-forward they are off by J1⁻ᵀ M1*(ẍ2 − ẍ2d) (measured there: up to tens of N)."""
-    s = load_scenario(ROBOTS / spec)
-    dyn = s.dynamics
-    p = dyn.n - dyn.m
-    rng = np.random.default_rng(4)
-    part = dyn.ensure_partition(s.q0)
-    x20 = s.q0.take(part.p_idx)
-    ref = TaskReference(
-        CosineReference(x20, 0.2 * rng.normal(size=p), 1.3), ForceProfile(np.full(dyn.m, 7.0))
-    )
-    gains = gains_from_paper(1.5, np.diag(rng.uniform(2, 6, p)), np.diag(rng.uniform(3, 9, p)))
+    s, dyn, part, ref, gains, rng = random_task(spec, 4)
     model = s.robot.model
 
     def make(feedforward):
@@ -271,10 +276,7 @@ def test_commanded_feedforward_makes_the_force_loop_exact_off_the_reference(spec
     for k in range(8):
         t = 0.17 * k
         sample = ref.motion.sample(t)
-        q = s.q0.copy()
-        q[part.p_idx] = sample.x + 0.03 * rng.normal(size=p)
-        q = dyn.solve_omega(q).q
-        v = tangent_velocity(dyn, q, sample.xd + 0.1 * rng.normal(size=p))
+        q, v, _ = state_near(dyn, s.q0, part, sample, rng, 0.03, 0.1)
         lam = rng.normal(size=dyn.m)
         terms = dyn.compute(q, v)
         J, gamma = terms.constraint.J, terms.constraint.gamma

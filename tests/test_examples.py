@@ -14,13 +14,11 @@ from constrained_control.outputs import load_run
 from conftest import EXAMPLES, ROOT
 
 
-def test_custom_surface_example_holds_the_tool_on_the_ellipsoid(tmp_path):
-    """``python examples/custom_surface.py --out DIR`` writes a normal run folder, and the
-    logged configurations put tool0 on the ellipsoid: f = Σ((p − c)ᵢ/aᵢ)² − 1 evaluated on the
-    nominal UR5 (not the perturbed plant.urdf, whose kinematics are the same) is ≤ 1e-9."""
-    out = tmp_path / "ellipsoid"
+def run_example(name: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """``python examples/<name> ARGS`` from the repository root, as a user runs it; it must exit
+    0 (its stderr tail is the message otherwise)."""
     res = subprocess.run(
-        [sys.executable, str(EXAMPLES / "custom_surface.py"), "--out", str(out), "--duration", "1"],
+        [sys.executable, str(EXAMPLES / name), *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -28,6 +26,15 @@ def test_custom_surface_example_holds_the_tool_on_the_ellipsoid(tmp_path):
         check=False,
     )
     assert res.returncode == 0, res.stderr[-2000:]
+    return res
+
+
+def test_custom_surface_example_holds_the_tool_on_the_ellipsoid(tmp_path):
+    """``python examples/custom_surface.py --out DIR`` writes a normal run folder, and the
+    logged configurations put tool0 on the ellipsoid: f = Σ((p − c)ᵢ/aᵢ)² − 1 evaluated on the
+    nominal UR5 (not the perturbed plant.urdf, whose kinematics are the same) is ≤ 1e-9."""
+    out = tmp_path / "ellipsoid"
+    run_example("custom_surface.py", "--out", str(out), "--duration", "1")
     run = load_run(out)  # complete and intact: every file matches the manifest
     for name in ("metrics.json", "log.npz", "plant.urdf", "replay.html"):
         assert name in run.files, sorted(run.files)
@@ -55,15 +62,7 @@ def test_arms_without_tuning_runs_the_readme_recipe():
     """``python examples/arms_without_tuning.py --arms z1 so101`` prints the README table's rows:
     the recipe's spec on arms no test was tuned for, ok with the defaults (the inertia-weighted
     layer, the commanded feed-forward), with errors well inside the default tolerance."""
-    res = subprocess.run(
-        [sys.executable, str(EXAMPLES / "arms_without_tuning.py"), "--arms", "z1", "so101"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        check=False,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
+    res = run_example("arms_without_tuning.py", "--arms", "z1", "so101")
     rows = [line for line in res.stdout.splitlines() if line.startswith(("| z1", "| so101"))]
     assert len(rows) == 2, res.stdout
     for row in rows:

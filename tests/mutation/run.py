@@ -141,8 +141,8 @@ SOURCE_MUTANTS = [
         "inertia-norm",
         "‖r‖_M of the inertia-weighted layer computed as ‖r‖_M² (the square root dropped)",
         path="constrained_control/control/robust.py",
-        old="norm_r = math.sqrt(rr) if rr > 0.0 else 0.0",
-        new="norm_r = rr",
+        old="gain = layer_gain(math.sqrt(rr) if rr > 0.0 else 0.0, rho, width)",
+        new="gain = layer_gain(rr, rho, width)",
     ),
     Mutant(
         "inertia-basis",

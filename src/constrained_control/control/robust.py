@@ -89,6 +89,18 @@ def layer_profile(code, rate, floor, t):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def layer_gain(norm_r, rho, width):
+    r"""The scalar g of τ22 = g r (or g M2* r): −ρ/‖r‖ outside the layer (ρ‖r‖ > εφ =
+    ``width``), −ρ²/(εφ) inside, 0 at r = 0 or ρ = 0 (also at φ = 0); ‖r‖ in the layer's norm."""
+    norm_mu = rho * norm_r
+    if norm_mu > width:
+        return -rho / norm_r
+    if norm_mu == 0.0:
+        return 0.0
+    return -rho * rho / width
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def robust_term_into(r, rho, width, out):
     r"""The robust term (62) with μ = ρ r into ``out`` (p,):
 
@@ -105,14 +117,7 @@ def robust_term_into(r, rho, width, out):
     rr = 0.0
     for i in range(p):
         rr += r[i] * r[i]
-    norm_r = math.sqrt(rr)
-    norm_mu = rho * norm_r
-    if norm_mu > width:
-        gain = -rho / norm_r
-    elif norm_mu == 0.0:
-        gain = 0.0
-    else:
-        gain = -rho * rho / width
+    gain = layer_gain(math.sqrt(rr), rho, width)
     for i in range(p):
         out[i] = gain * r[i]
 
@@ -140,14 +145,7 @@ def robust_term_inertia_into(r, M2, rho, width, Mr, out):
             acc += M2[i, j] * r[j]
         Mr[i] = acc
         rr += r[i] * acc
-    norm_r = math.sqrt(rr) if rr > 0.0 else 0.0
-    norm_mu = rho * norm_r
-    if norm_mu > width:
-        gain = -rho / norm_r
-    elif norm_mu == 0.0:
-        gain = 0.0
-    else:
-        gain = -rho * rho / width
+    gain = layer_gain(math.sqrt(rr) if rr > 0.0 else 0.0, rho, width)
     for i in range(p):
         out[i] = gain * Mr[i]
 
