@@ -309,3 +309,57 @@ def test_inspect_reports_the_tool_point_and_axis(tmp_path: Path) -> None:
     text = run_cli("inspect", str(spec), timeout=300.0).stdout
     assert "tool0: plane axis[0] [N m]" in text and "[N, N m, N m] at rest" in text
     assert "(m; dimensionless rotation rows)" in text
+
+
+def test_a_signal_while_the_modules_load_is_deferred_to_a_safe_point() -> None:
+    """While deferred, SIGTERM is only recorded (so it cannot surface inside a C extension's
+    import as "ImportError: initialization failed", seen on a cold machine); arming then
+    raises the interrupt, naming it. Armed, the first signal raises at once."""
+    import os
+    import signal
+
+    from constrained_control.cli import _Signals
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        signals = _Signals()
+        signals.install(deferred=True)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        assert [name for name, _ in signals.received] == ["SIGTERM"]
+        with pytest.raises(KeyboardInterrupt, match="SIGTERM while loading"):
+            signals.arm()
+        fresh = _Signals()
+        fresh.install(deferred=True)
+        fresh.arm()  # nothing received: armed, no raise
+        with pytest.raises(KeyboardInterrupt, match="SIGINT"):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+
+
+def test_an_interrupt_wrapped_by_a_library_is_an_interrupt(monkeypatch, capsys) -> None:
+    """An ImportError whose cause is the KeyboardInterrupt (what a C extension's failed
+    initialisation raises) ends the command as interrupted: exit 130, one line, no traceback.
+    Any other exception is not swallowed."""
+    from constrained_control import cli
+
+    def interrupted_import(args):
+        try:
+            raise KeyboardInterrupt("SIGTERM")
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(cli, "_cmd_inspect", interrupted_import)
+    assert cli.main(["inspect", "x.toml"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: interrupted (SIGTERM)"]
+
+    def broken(args):
+        raise ImportError("something else")
+
+    monkeypatch.setattr(cli, "_cmd_inspect", broken)
+    with pytest.raises(ImportError, match="something else"):
+        cli.main(["inspect", "x.toml"])

@@ -56,9 +56,21 @@ class _Signals:
         self.armed = True
         self._disarmed_at = 0.0
 
-    def install(self) -> None:
+    def install(self, deferred: bool = False) -> None:
+        """Take over SIGINT and SIGTERM; ``deferred``: only record them until :meth:`arm` (an
+        exception raised inside a C extension's import, scipy's for one, comes out as an
+        ``ImportError: initialization failed`` instead of the interrupt)."""
+        self.armed = not deferred
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._handle)
+
+    def arm(self) -> None:
+        """From now on the first signal raises KeyboardInterrupt; one received while deferred
+        raises it now."""
+        if self.received:
+            self.armed = False
+            raise KeyboardInterrupt(f"{self.first_name()} while loading")
+        self.armed = True
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.received.append((signal.Signals(signum).name, time.monotonic()))
@@ -103,10 +115,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             f"--speed must be > 0 (got {bounded_repr(args.speed)}); try 1 or 2"
         )
     signals = _Signals()
-    signals.install()
+    signals.install(deferred=True)  # the modules load, C extensions included, uninterrupted
     from .control.controller import ChatteringWarning
     from .experiment import load_experiment
     from .outputs import write_run
+
+    signals.arm()
 
     exp = load_experiment(
         args.spec, controller=args.controller, duration=args.duration, seed=args.seed
@@ -513,11 +527,35 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        detail = " ".join(str(exc).split())
-        print(f"error: interrupted{f' ({detail})' if detail else ''}", file=sys.stderr)
-        return 130
+        return _interrupted(exc)
+    except Exception as exc:
+        # an interrupt that a library turned into its own error (a C extension's import fails
+        # with ImportError "initialization failed", its cause the KeyboardInterrupt)
+        cause = _interrupt_in_chain(exc)
+        if cause is None:
+            raise
+        return _interrupted(cause)
     finally:
         warnings.showwarning = shown
+
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    """The one line of an interrupted command, and its exit status 130."""
+    detail = " ".join(str(exc).split())
+    print(f"error: interrupted{f' ({detail})' if detail else ''}", file=sys.stderr)
+    return 130
+
+
+def _interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt among ``exc``'s causes and contexts, or None."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
 
 
 __all__ = [
