@@ -185,6 +185,15 @@ ROBOT = '[robot]\nurdf = "two_link.urdf"\n'
 INIT = "[initial]\njoints = { shoulder = -1.5707963267948966, elbow = 1.5707963267948966 }\n"
 
 
+def phi_second_difference(cs, model, q: np.ndarray, v: np.ndarray, h: float = 1e-4) -> np.ndarray:
+    """Φ̈ along v by the central second difference of Φ(q ⊕ s v) (independent of J and γ)."""
+    return (
+        cs.compute_phi(pin.integrate(model, q, h * v))
+        - 2 * cs.compute_phi(q)
+        + cs.compute_phi(pin.integrate(model, q, -h * v))
+    ) / h**2
+
+
 def cylinder(radius: str = SQRT2, frame: str = "tip") -> str:
     """The paper's constraint: the tip on a cylinder about the shoulder axis (y)."""
     return (

@@ -19,6 +19,7 @@ from conftest import (
     frame_position,
     make_surface,
     make_tool_surface,
+    phi_second_difference,
     tool_frame,
 )
 
@@ -54,12 +55,7 @@ def check_against_differences(cs, model, q, v, t, rng) -> None:
     dJ = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1], h)
     assert np.max(np.abs(dJ - t.Jdot)) <= 1e-6 * (1 + np.abs(t.Jdot).max())
     np.testing.assert_allclose(t.gamma, t.Jdot @ v, rtol=1e-12, atol=1e-12)
-    h2 = 1e-4
-    phi_dd = (
-        cs.compute_phi(pin.integrate(model, q, h2 * v))
-        - 2 * cs.compute_phi(q)
-        + cs.compute_phi(pin.integrate(model, q, -h2 * v))
-    ) / h2**2
+    phi_dd = phi_second_difference(cs, model, q, v)
     assert np.max(np.abs(t.gamma - phi_dd)) <= 1e-5 * (1 + np.abs(t.gamma).max())
     w = rng.normal(size=model.nv)
     Jdot_w = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * w))[1], h)

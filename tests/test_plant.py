@@ -41,12 +41,18 @@ def test_plant_matches_pinocchio_and_the_frame_rows(arm, kind):
     robot, frame, qa = arm
     rng = np.random.default_rng(5)
     surface = make_surface(kind, _tool_point(robot, frame, qa), rng)
-    cons = [FrameConstraint(frame, surface, OFFSET)]
+    check_plant_against_pinocchio(robot, [FrameConstraint(frame, surface, OFFSET)], qa, rng, 5)
+
+
+def check_plant_against_pinocchio(robot, cons, qa, rng, samples: int) -> None:
+    """The plant with a sine disturbance and Baumgarte 15 rad/s at random states near qa: its
+    J, γ and Φ against ConstraintSet's, its q̈ and λ against pin.forwardDynamics with the
+    Baumgarte drift γ + 2·15 J v + 15² Φ, its tangency against max |J v|."""
     dist = Disturbance.build("sine", robot.nv, 0.3, 0.2, 0.7, 0.4)
     plant = TruthPlant(robot, cons, dist, baumgarte=15.0)
     cs = ConstraintSet(robot, cons)
     model = robot.model
-    for _ in range(5):
+    for _ in range(samples):
         q = pin.integrate(model, qa, 0.05 * rng.normal(size=model.nv))
         v = rng.normal(size=model.nv)
         tau = rng.normal(size=model.nv) * 3.0
@@ -57,9 +63,8 @@ def test_plant_matches_pinocchio_and_the_frame_rows(arm, kind):
         np.testing.assert_allclose(plant.arrays.cw.gamma, terms.gamma, atol=1e-10)
         np.testing.assert_allclose(ev.phi, terms.phi, atol=1e-14)
         drift = terms.gamma + 30.0 * (terms.J @ v) + 225.0 * terms.phi
-        total = tau + dist.torque(t)
         data = model.createData()
-        qdd = pin.forwardDynamics(model, data, q, v, total, terms.J, drift)
+        qdd = pin.forwardDynamics(model, data, q, v, tau + dist.torque(t), terms.J, drift)
         np.testing.assert_allclose(ev.qdd, qdd, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(ev.lam, data.lambda_c, rtol=1e-10, atol=1e-10)
         assert ev.tangency == pytest.approx(np.max(np.abs(terms.J @ v)), rel=1e-12)
@@ -299,25 +304,7 @@ def test_plant_rows_of_the_rotation_match_pinocchio_and_the_frame_rows(arm, case
     robot, frame, qa = arm
     rng = np.random.default_rng(6)
     cons = _constraints(robot, _rotation_case(robot, frame, qa, case))
-    dist = Disturbance.build("sine", robot.nv, 0.3, 0.2, 0.7, 0.4)
-    plant = TruthPlant(robot, cons, dist, baumgarte=15.0)
-    cs = ConstraintSet(robot, cons)
-    model = robot.model
-    for _ in range(4):
-        q = pin.integrate(model, qa, 0.05 * rng.normal(size=model.nv))
-        v = rng.normal(size=model.nv)
-        tau = rng.normal(size=model.nv) * 3.0
-        t = float(rng.uniform(0, 2))
-        ev = plant.evaluate(t, q, v, tau)
-        terms = cs.compute_all(q, v)
-        np.testing.assert_allclose(plant.arrays.cw.J, terms.J, atol=1e-12)
-        np.testing.assert_allclose(plant.arrays.cw.gamma, terms.gamma, atol=1e-10)
-        np.testing.assert_allclose(ev.phi, terms.phi, atol=1e-14)
-        drift = terms.gamma + 30.0 * (terms.J @ v) + 225.0 * terms.phi
-        data = model.createData()
-        qdd = pin.forwardDynamics(model, data, q, v, tau + dist.torque(t), terms.J, drift)
-        np.testing.assert_allclose(ev.qdd, qdd, rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(ev.lam, data.lambda_c, rtol=1e-10, atol=1e-10)
+    check_plant_against_pinocchio(robot, cons, qa, rng, 4)
 
 
 def _independent_phi(plant: TruthPlant):

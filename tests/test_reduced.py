@@ -24,7 +24,7 @@ from constrained_control.verify import (
     tangent_velocity,
 )
 
-from conftest import SURFACE_KINDS, make_dynamics
+from conftest import SURFACE_KINDS, make_dynamics, phi_second_difference
 
 N_POINTS = 20
 
@@ -49,6 +49,28 @@ def manifold_points(dyn: ReducedDynamics, qa: np.ndarray, seed: int):
 
 def central(f, h):
     return (f(h) - f(-h)) / (2 * h)
+
+
+def check_motion_and_forward(dyn, q, v, xdot2, t, rng):
+    """At a manifold state with its terms t = dyn.compute(q, v): q̈ = T2 ẍ2 + Ṫ2 ẋ2 keeps Φ̈ =
+    J q̈ + γ = 0; Property 3 (Ṁ2* − 2C2* skew-symmetric, Ṁ2* by differences along the manifold);
+    forward() against the independent full-space KKT solve and Pinocchio's constrained forward
+    dynamics with the same J and γ. Returns (τ, forward's result) for further checks."""
+    model = dyn.robot.model
+    qdd = t.T2 @ rng.normal(size=dyn.n - dyn.m) + t.dT2 @ xdot2
+    assert np.max(np.abs(t.constraint.J @ qdd + t.constraint.gamma)) <= 1e-10 * (
+        1 + np.abs(qdd).max()
+    )
+    assert skew_residual(dyn, q, xdot2) <= 1e-6
+    tau = rng.normal(size=model.nv) * 5 + t.G
+    fwd = dyn.forward(q, v, tau)
+    kkt = solve_kkt(model, q, v, tau, t.constraint.J, t.constraint.gamma)
+    assert relative_error(fwd.qdd, kkt.qdd) <= 1e-9
+    assert relative_error(fwd.lam, kkt.lam) <= 1e-9
+    data = model.createData()
+    a = pin.forwardDynamics(model, data, q, v, tau, t.constraint.J, t.constraint.gamma)
+    assert relative_error(fwd.qdd, a) <= 1e-9
+    return tau, fwd
 
 
 @pytest.mark.parametrize("kind", SURFACE_KINDS)
@@ -77,12 +99,7 @@ def test_reduced_terms_on_manifold(arm, kind):
         # γ = J̇ v against the central difference of J(q(t)) v and of Φ(q(t)) twice.
         dJv = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1] @ v, h)
         assert relative_error(t.constraint.gamma, dJv) <= 1e-6
-        h2 = 1e-4
-        phi_dd = (
-            cs.compute_phi(pin.integrate(model, q, h2 * v))
-            - 2 * cs.compute_phi(q)
-            + cs.compute_phi(pin.integrate(model, q, -h2 * v))
-        ) / h2**2
+        phi_dd = phi_second_difference(cs, model, q, v)
         assert relative_error(t.constraint.gamma, phi_dd) <= 1e-5
         # J̇ itself (not only J̇ v) against the difference of J along v.
         dJ = central(lambda s: cs.compute_jacobian(pin.integrate(model, q, s * v))[1], h)
@@ -108,24 +125,7 @@ def test_reduced_terms_on_manifold(arm, kind):
         assert relative_error(t.dT2, dT2_fd) <= 1e-6
         # ... and q̈ = T2 ẍ2 + Ṫ2 ẋ2 is what keeps Φ̈ = J q̈ + γ = 0.
         rng = np.random.default_rng(checked)
-        qdd = t.T2 @ rng.normal(size=len(p)) + t.dT2 @ xdot2
-        assert np.max(np.abs(t.constraint.J @ qdd + t.constraint.gamma)) <= 1e-10 * (
-            1 + np.abs(qdd).max()
-        )
-
-        # Property 3: Ṁ2* − 2C2* skew-symmetric (Ṁ2* by differences along the manifold).
-        assert skew_residual(dyn, q, xdot2) <= 1e-6
-
-        # forward() against the independent full-space KKT solve.
-        tau = rng.normal(size=model.nv) * 5 + t.G
-        fwd = dyn.forward(q, v, tau)
-        kkt = solve_kkt(model, q, v, tau, t.constraint.J, t.constraint.gamma)
-        assert relative_error(fwd.qdd, kkt.qdd) <= 1e-9
-        assert relative_error(fwd.lam, kkt.lam) <= 1e-9
-        # And against Pinocchio's own constrained forward dynamics with our J and γ.
-        data = model.createData()
-        a = pin.forwardDynamics(model, data, q, v, tau, t.constraint.J, t.constraint.gamma)
-        assert relative_error(fwd.qdd, a) <= 1e-9
+        tau, fwd = check_motion_and_forward(dyn, q, v, xdot2, t, rng)
 
         if kind == "point":
             qdd_pin, lam_pin = point_contact_dynamics(dyn, q, v, tau)
@@ -293,7 +293,6 @@ def test_reduced_terms_with_rows_of_the_rotation(arm, case):
     robot, frame, qa = arm
     cs = _rotation_constraints(robot, frame, qa, case)
     dyn = ReducedDynamics(robot, cs)
-    model = robot.model
     rng = np.random.default_rng(42)
     for count, (q, v, xdot2) in enumerate(manifold_points(dyn, qa, seed=43)):
         if count == 6:
@@ -305,16 +304,4 @@ def test_reduced_terms_with_rows_of_the_rotation(arm, case):
         qp, qm = manifold_neighbours(dyn, q, xdot2, h)
         dT2_fd = (dyn.compute(qp).T2 - dyn.compute(qm).T2) / (2 * h)
         assert relative_error(t.dT2, dT2_fd) <= 1e-6
-        qdd = t.T2 @ rng.normal(size=dyn.n - dyn.m) + t.dT2 @ xdot2
-        assert np.max(np.abs(t.constraint.J @ qdd + t.constraint.gamma)) <= 1e-10 * (
-            1 + np.abs(qdd).max()
-        )
-        assert skew_residual(dyn, q, xdot2) <= 1e-6
-        tau = rng.normal(size=model.nv) * 5 + t.G
-        fwd = dyn.forward(q, v, tau)
-        kkt = solve_kkt(model, q, v, tau, t.constraint.J, t.constraint.gamma)
-        assert relative_error(fwd.qdd, kkt.qdd) <= 1e-9
-        assert relative_error(fwd.lam, kkt.lam) <= 1e-9
-        data = model.createData()
-        a = pin.forwardDynamics(model, data, q, v, tau, t.constraint.J, t.constraint.gamma)
-        assert relative_error(fwd.qdd, a) <= 1e-9
+        check_motion_and_forward(dyn, q, v, xdot2, t, rng)
