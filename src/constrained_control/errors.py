@@ -722,3 +722,62 @@ __all__ = [
     "os_problem",
     "suggest",
 ]
+
+
+class MimicJointRefused(UnsupportedModel):
+    """A URDF joint has a ``<mimic>`` element and is not locked.
+
+    Pinocchio would build it as a joint of its own, actuated independently, which is not the
+    robot the URDF describes; the coupling is not modelled. Lock the joint or remove the
+    ``<mimic>``.
+
+    Attributes:
+        path: The URDF.
+        joint: The mimic joint.
+        leader: The joint it mimics.
+    """
+
+    def __init__(self, path: str, joint: str, leader: str, problem: str) -> None:
+        self.path = path
+        self.joint = joint
+        self.leader = leader
+        super().__init__([joint], f"URDF {echo_path(path)}: {problem}")
+
+
+class UnsafePackageDir(RobotLoadError):
+    """A ``package_dirs`` folder would let a robot read files far beyond its own.
+
+    A package folder may not be the file-system root, the home folder (or a folder holding
+    it), or a folder above the spec's own folder, unless the user trusts it explicitly
+    (README "Errors").
+
+    Attributes:
+        path: The URDF.
+        folder: The folder as given.
+        resolved: Where it resolves to (symbolic links followed).
+    """
+
+    def __init__(self, path: str, folder: str, resolved: str, problem: str) -> None:
+        self.folder = folder
+        self.resolved = resolved
+        super().__init__(path, problem)
+
+
+class NoPositionCoordinate(TooManyConstraints):
+    """The constraint rows leave no position coordinate: m ≥ nv (e.g. a plane on a 1-DoF arm).
+
+    Attributes:
+        rows: Number of constraint rows m.
+        nv: Number of joints.
+    """
+
+    def __init__(self, rows: int, nv: int) -> None:
+        super().__init__(rows, nv)
+        self.args = (
+            f"{rows} constraint row(s) on a robot with {nv} joint(s) leave no position "
+            f"coordinate (m = {rows} >= nv = {nv}; the reduced dynamics need nv - m >= 1); "
+            "remove constraints, unlock joints or use a robot with more joints",
+        )
+
+
+__all__ += ["MimicJointRefused", "NoPositionCoordinate", "UnsafePackageDir"]

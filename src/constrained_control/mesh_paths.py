@@ -23,9 +23,15 @@ the ``package_dirs`` and the example-robot-data tree — after symbolic links ar
 and be a regular file; a mesh must be STL, COLLADA, OBJ or PLY (formats whose references we
 check: assimp's other importers follow references we do not), and its texture references
 (DAE ``init_from``, OBJ ``mtllib`` and the ``map_*`` lines of those ``.mtl`` files) obey
-the same rule. :func:`check_urdf_meshes` applies it to a URDF's references when the robot is
-loaded, :func:`check_geometry_model` to the ``GeometryModel`` Pinocchio built (the paths the
-viewer will actually open), before anything is drawn. A refusal is one
+the same rule. Files are also **type-checked by their content**, not their name: a mesh must
+be what its suffix says (a binary or ASCII STL, a UTF-8 COLLADA document, OBJ or PLY text), a
+material library MTL text, and a texture an image (PNG, JPEG, GIF, BMP, TIFF, WebP, DDS,
+KTX), so that a file renamed ``secret.stl`` or referenced as a texture is refused. COLLADA is
+parsed with entities, DTDs and network access off, whatever its declared encoding
+(:mod:`constrained_control._xml`); a DOCTYPE is refused. :func:`check_urdf_meshes` applies
+all this to a URDF's references when the robot is loaded, :func:`check_geometry_model` to
+the ``GeometryModel`` Pinocchio built (the paths the viewer will actually open), before
+anything is drawn. A refusal is one
 :class:`~constrained_control.errors.UnsafeMeshPath` naming the file.
 """
 
@@ -42,6 +48,7 @@ from urllib.parse import unquote
 
 import pinocchio as pin
 
+from . import _xml
 from .errors import ECHO_LIMIT, RobotLoadError, UnsafeMeshPath, echo, echo_path
 
 #: Mesh formats a robot may use (lower-case suffixes): the viewer's own three and PLY.
@@ -50,7 +57,79 @@ MESH_SUFFIXES = (".stl", ".dae", ".obj", ".ply")
 #: Largest mesh or texture file [bytes] a robot may embed in a replay.
 MAX_MESH_BYTES = 100_000_000
 
-_DECLARATION = re.compile(rb"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
+#: Image formats a texture may have, by their first bytes (README "Errors").
+IMAGE_FORMATS = ("PNG", "JPEG", "GIF", "BMP", "TIFF", "WebP", "DDS", "KTX")
+_BMP_HEADERS = {12, 16, 40, 52, 56, 64, 108, 124}
+_STL_WORDS = frozenset({"solid", "facet", "outer", "vertex", "endloop", "endfacet", "endsolid"})
+_OBJ_WORDS = frozenset(
+    [
+        "v",
+        "vt",
+        "vn",
+        "vp",
+        "f",
+        "l",
+        "p",
+        "o",
+        "g",
+        "s",
+        "usemtl",
+        "mtllib",
+        "cstype",
+        "deg",
+        "bmat",
+        "step",
+        "curv",
+        "curv2",
+        "surf",
+        "parm",
+        "trim",
+        "hole",
+        "scrv",
+        "sp",
+        "end",
+        "con",
+        "mg",
+        "bevel",
+        "c_interp",
+        "d_interp",
+        "lod",
+        "shadow_obj",
+        "trace_obj",
+        "ctech",
+        "stech",
+        "maplib",
+        "usemap",
+    ]
+)
+_MTL_WORDS = frozenset(
+    [
+        "newmtl",
+        "ka",
+        "kd",
+        "ks",
+        "ke",
+        "ns",
+        "ni",
+        "d",
+        "tr",
+        "tf",
+        "illum",
+        "sharpness",
+        "bump",
+        "disp",
+        "decal",
+        "refl",
+        "norm",
+        "pr",
+        "pm",
+        "ps",
+        "pc",
+        "pcr",
+        "aniso",
+        "anisor",
+    ]
+)
 #: .mtl statements whose last argument is a file (texture maps, bump/displacement/reflection).
 _MTL_MAPS = re.compile(
     r"^\s*(map_\w+|bump|disp|decal|refl|norm)\s+(.+?)\s*$", re.IGNORECASE | re.MULTILINE
@@ -140,6 +219,7 @@ def check_file(
     urdf: str,
     what: str,
     suffixes: Sequence[str] | None = None,
+    content: str | None = None,
 ) -> Path | None:
     """Check that a file a robot names may be read.
 
@@ -151,13 +231,17 @@ def check_file(
         urdf: The URDF (for the message).
         what: ``"mesh"`` or ``"texture"``.
         suffixes: Allowed lower-case suffixes (None: any).
+        content: What its bytes must be: ``"mesh"`` (what its suffix says), ``"image"``
+            (one of :data:`IMAGE_FORMATS`) or ``"material"`` (MTL text); None: ``"mesh"`` for
+            a mesh, ``"image"`` for a texture.
 
     Returns:
         The resolved file, or None when nothing exists there (nothing can be read).
 
     Raises:
         UnsafeMeshPath: It resolves outside ``roots``, is not a regular file, is larger
-            than :data:`MAX_MESH_BYTES` or (a mesh) is not of an allowed format.
+            than :data:`MAX_MESH_BYTES`, (a mesh) is not of an allowed format, or its content
+            is not what it must be.
     """
     if not _exists(candidate):
         return None
@@ -197,7 +281,98 @@ def check_file(
             f"is not one of the mesh formats {', '.join(suffixes)} (the viewer cannot "
             "check the files other formats reference); convert it"
         )
+    kind = content or ("mesh" if what == "mesh" else "image")
+    problem = content_problem(real, Path(str(candidate)).suffix.lower(), kind)
+    if problem is not None:
+        raise refuse(problem)
     return real
+
+
+def content_problem(path: Path, suffix: str, kind: str) -> str | None:
+    """Why a file's bytes are not a ``kind`` (``"mesh"`` of ``suffix``, ``"image"`` or
+    ``"material"``), or None when they are. A COLLADA mesh is checked where it is parsed
+    (:func:`texture_references`)."""
+    try:
+        with path.open("rb") as handle:
+            data = handle.read(MAX_MESH_BYTES)
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror})"
+    if kind == "image":
+        if _image_format(data) is None:
+            return (
+                f"is not an image by its content (a texture must be one of "
+                f"{', '.join(IMAGE_FORMATS)}); convert it"
+            )
+        return None
+    if kind == "material":
+        return None if _is_text_of(data, _MTL_WORDS, prefix="map_") else _not_a("an MTL file")
+    if suffix == ".stl":
+        return None if _is_stl(data) else _not_a("an STL file (binary or ASCII)")
+    if suffix == ".obj":
+        return None if _is_text_of(data, _OBJ_WORDS, needs="v") else _not_a("an OBJ file")
+    if suffix == ".ply":
+        head = data[:65536]
+        ok = head.startswith((b"ply\n", b"ply\r\n")) and b"end_header" in head
+        return None if ok else _not_a("a PLY file")
+    return None
+
+
+def _not_a(what: str) -> str:
+    return f"is not {what} by its content; export the mesh again"
+
+
+def _image_format(data: bytes) -> str | None:
+    if data.startswith(b"\x89PNG\r\n\x1a\n"):
+        return "PNG"
+    if data.startswith(b"\xff\xd8\xff"):
+        return "JPEG"
+    if data.startswith((b"GIF87a", b"GIF89a")):
+        return "GIF"
+    if (
+        data.startswith(b"BM")
+        and len(data) >= 18
+        and data[6:10] == b"\x00\x00\x00\x00"
+        and int.from_bytes(data[14:18], "little") in _BMP_HEADERS
+    ):
+        return "BMP"
+    if data.startswith((b"II*\x00", b"MM\x00*")):
+        return "TIFF"
+    if data.startswith(b"RIFF") and data[8:12] == b"WEBP":
+        return "WebP"
+    if data.startswith(b"DDS "):
+        return "DDS"
+    if data.startswith(b"\xabKTX"):
+        return "KTX"
+    return None
+
+
+def _is_stl(data: bytes) -> bool:
+    if len(data) >= 84 and len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
+        return True  # binary: 80-byte header, triangle count, 50 bytes a triangle
+    return _is_text_of(data, _STL_WORDS, needs="solid")
+
+
+def _is_text_of(
+    data: bytes, words: frozenset[str], *, needs: str | None = None, prefix: str | None = None
+) -> bool:
+    """Whether ``data`` is text whose every statement (first word of a line that is not
+    blank or a comment) is one of ``words`` (case-insensitive; or starts with ``prefix``)."""
+    if b"\x00" in data:
+        return False
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    seen = False
+    for line in text.splitlines():
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        word = stripped.split(None, 1)[0].lower()
+        if word not in words and not (prefix is not None and word.startswith(prefix)):
+            return False
+        seen = seen or needs is None or word == needs
+    return seen
 
 
 def texture_references(mesh: Path) -> Iterator[tuple[str, Path, Path]]:
@@ -249,19 +424,24 @@ def _mtl_references(mtl: Path) -> Iterator[tuple[str, Path, Path]]:
 
 
 def _dae_references(mesh: Path, data: bytes) -> Iterator[tuple[str, Path, Path]]:
-    if b"init_from" not in data:
-        return  # a tag name cannot be escaped: no texture reference at all
-    match = _DECLARATION.search(data)
-    if match:
-        raise _unreadable(
-            mesh,
-            f"has an XML {match.group(1).decode().upper()} declaration (refused: entity "
-            "expansion is unsafe); remove it",
-        )
+    # Parsed whatever its declared encoding, entities and DTDs off: a check of the UTF-8 text
+    # alone would miss a UTF-16 DOCTYPE or init_from that Pinocchio's reader (expat) decodes.
     try:
-        root = ET.fromstring(data)
-    except ET.ParseError as exc:
-        raise _unreadable(mesh, f"is malformed XML ({exc}); fix or re-export it") from exc
+        root = _xml.parse(data, huge=True)
+    except _xml.XmlRefused as exc:
+        if exc.kind == "doctype":
+            raise _unreadable(
+                mesh,
+                f"has {exc.problem} (refused: entity expansion is unsafe; XML DOCTYPE and "
+                "ENTITY declarations); remove it",
+            ) from exc
+        raise _unreadable(mesh, f"is {exc.problem}; fix or re-export it") from exc
+    if _xml.utf8_view(data) is None:
+        raise _unreadable(
+            mesh, "is not UTF-8 text (the viewer reads it as UTF-8); re-export it as UTF-8"
+        )
+    if not isinstance(root.tag, str) or root.tag.rsplit("}", 1)[-1] != "COLLADA":
+        raise _unreadable(mesh, "is not a COLLADA document by its content; export it again")
     seen: set[str] = set()
     for el in root.iter():
         if not isinstance(el.tag, str) or "init_from" not in el.tag:
@@ -323,7 +503,8 @@ def check_mesh(
             urdf, reference, str(real), str(referrer), [str(r) for r in roots], exc.problem
         ) from exc
     for ref, cand, holder in refs:
-        check_file(ref, cand, referrer=holder, roots=roots, urdf=urdf, what="texture")
+        kind = "material" if Path(holder).suffix.lower() == ".obj" else "image"
+        check_file(ref, cand, referrer=holder, roots=roots, urdf=urdf, what="texture", content=kind)
 
 
 def check_urdf_meshes(
@@ -405,6 +586,7 @@ def check_geometry_model(
 
 
 __all__ = [
+    "IMAGE_FORMATS",
     "MAX_MESH_BYTES",
     "MESH_SUFFIXES",
     "allowed_roots",
@@ -412,6 +594,7 @@ __all__ = [
     "check_geometry_model",
     "check_mesh",
     "check_urdf_meshes",
+    "content_problem",
     "resolve_reference",
     "texture_references",
 ]

@@ -22,7 +22,6 @@ import contextlib
 import importlib.metadata
 import math
 import os
-import re
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
@@ -36,18 +35,22 @@ import numpy as np
 import pinocchio as pin
 
 from . import _validate as arg
+from . import _xml
 from .errors import (
     InconsistentInertia,
     InvalidArgument,
     JointNotFound,
+    MimicJointRefused,
     ModelTooLarge,
     RobotLoadError,
     SingularMassMatrix,
     UnknownExampleRobot,
+    UnsafePackageDir,
     UnsupportedModel,
     clip,
     echo,
     echo_names,
+    echo_path,
     os_problem,
 )
 from .mesh_paths import allowed_roots, check_geometry_model, check_urdf_meshes
@@ -79,6 +82,8 @@ _EIG_TOL = 1e-12  # [kg m²] allowed negative eigenvalue / triangle-inequality s
 _SINGULAR_RATIO = 1e-12
 #: Random configurations (seeded) tried when M is singular at the neutral configuration.
 _MASS_MATRIX_TRIALS = 3
+#: A body heavier than this [kg] makes M(q) unresolvable next to a robot's other bodies.
+MAX_BODY_MASS = 1e6
 
 
 def example_robots_dir() -> Path:
@@ -128,14 +133,117 @@ def resolve_example_robot(name: str) -> tuple[Path, list[Path]]:
     return robots[name], [example_robots_dir().parent.parent]
 
 
+def normalised_urdf_text(path: str, data: bytes | str) -> str:
+    """The URDF text every reader of this robot gets, decoded and checked once.
+
+    The bytes (or text) are parsed with entities, DTDs and network access off, in whatever
+    encoding the document declares (:func:`constrained_control._xml.parse`), and any DOCTYPE
+    or entity is refused. The result is the text Pinocchio (the nominal model), yourdfpy (the
+    truth plant, :mod:`~constrained_control.simulation.perturb`) and the checks here all read:
+    the file's own text when it is UTF-8 (or declares nothing else), otherwise (UTF-16,
+    UTF-7 ...) the parsed document written out again as text without an XML declaration. A
+    ``str`` is taken as decoded already: an XML declaration naming another encoding is dropped.
+
+    Raises:
+        RobotLoadError: Malformed XML, an unsupported encoding, or a DOCTYPE / ENTITY
+            declaration (whatever the encoding it is written in).
+        ModelTooLarge: More than :data:`MAX_URDF_BYTES`, or XML nested deeper than libxml2's
+            256 levels.
+    """
+    if len(data) > MAX_URDF_BYTES:
+        unit = "bytes" if isinstance(data, bytes) else "characters"
+        raise ModelTooLarge(
+            path,
+            "bytes",
+            len(data),
+            MAX_URDF_BYTES,
+            f"{len(data)} {unit}, more than the {MAX_URDF_BYTES} a URDF may have",
+        )
+    text = data if isinstance(data, str) else _xml.utf8_view(data)
+    if text is not None:
+        _refuse_declarations(path, text)
+    try:
+        root = _xml.parse(data)
+    except _xml.XmlRefused as exc:
+        raise _xml_refusal(path, exc, data) from exc
+    if isinstance(data, str):
+        enc = _xml.declared_encoding(data)
+        return data if enc is None or enc in _xml.UTF8_NAMES else _xml.strip_declaration(data)
+    return text if text is not None else _xml.serialise(root)
+
+
+def _refuse_declarations(path: str, text: str) -> None:
+    found = _xml.doctype_line(text)
+    if found is not None:
+        kind, line = found
+        raise RobotLoadError(
+            path,
+            f"line {line}: XML {kind} declarations are refused "
+            "(entity expansion is unsafe); remove them and write the values out",
+        )
+
+
+def _xml_refusal(path: str, exc: _xml.XmlRefused, data: bytes | str) -> RobotLoadError:
+    if exc.kind == "depth":
+        return ModelTooLarge(
+            path,
+            "nesting",
+            257,
+            MAX_NESTING,
+            f"XML elements nested more than {MAX_NESTING} deep; a URDF needs 6 levels",
+        )
+    if exc.kind == "doctype":
+        enc = _xml.declared_encoding(data) if isinstance(data, str) else None
+        if isinstance(data, bytes):
+            head = data[:200].decode("latin-1")
+            enc = _xml.declared_encoding(head)
+        written = f" (written in the declared encoding {echo(enc)})" if enc else ""
+        return RobotLoadError(
+            path,
+            f"{exc.problem}{written}: XML DOCTYPE and ENTITY declarations are refused "
+            "(entity expansion is unsafe); remove them and write the values out",
+        )
+    return RobotLoadError(path, f"{exc.problem}; fix the file")
+
+
+def read_urdf_text(path: str | Path) -> str:
+    """Read a URDF file and return :func:`normalised_urdf_text` of its bytes.
+
+    Raises:
+        RobotLoadError: Missing, unreadable, malformed or unsafe (one line).
+        ModelTooLarge: Larger than :data:`MAX_URDF_BYTES`.
+        InvalidArgument: ``path`` is not a path.
+    """
+    file = arg.path(path, "path")
+    label = str(file)
+    try:
+        if not file.is_file():
+            raise RobotLoadError(label, "file not found; check the path (relative to the spec)")
+        size = file.stat().st_size
+        if size > MAX_URDF_BYTES:
+            raise ModelTooLarge(
+                label,
+                "bytes",
+                size,
+                MAX_URDF_BYTES,
+                f"file is {size} bytes, more than the {MAX_URDF_BYTES} a URDF may have",
+            )
+        with file.open("rb") as handle:
+            data = handle.read(MAX_URDF_BYTES + 1)
+    except OSError as exc:
+        raise RobotLoadError(label, os_problem(exc, label)) from exc
+    return normalised_urdf_text(label, data)
+
+
 def check_urdf_text(path: str, text: str) -> ET.Element:
     """Refuse URDF text that is not plain, well-formed XML with a ``<robot>`` root, or that is
     too large for Pinocchio; return the parsed ``<robot>`` element.
 
-    XML entity and DOCTYPE declarations are refused outright: they are never needed in a
-    URDF and entity expansion ("billion laughs") can hang a parser or exhaust memory. The
-    size bounds (:data:`MAX_URDF_BYTES`, :data:`MAX_NESTING`, :data:`MAX_LINKS`,
-    :data:`MAX_DEPTH`, :data:`MAX_NAME`) are checked before Pinocchio parses anything.
+    XML entity and DOCTYPE declarations are refused outright, whatever the encoding they are
+    written in (:func:`normalised_urdf_text`): they are never needed in a URDF and entity
+    expansion ("billion laughs") can hang a parser or exhaust memory. The size bounds
+    (:data:`MAX_URDF_BYTES`, :data:`MAX_NESTING`, :data:`MAX_LINKS`, :data:`MAX_DEPTH`,
+    :data:`MAX_NAME`) are checked before Pinocchio parses anything.
 
     Raises:
         RobotLoadError: Naming the line and what is wrong.
@@ -143,22 +251,7 @@ def check_urdf_text(path: str, text: str) -> ET.Element:
         InvalidArgument: ``text`` is not a str.
     """
     arg.string(text, "text")
-    if len(text) > MAX_URDF_BYTES:
-        raise ModelTooLarge(
-            path,
-            "bytes",
-            len(text),
-            MAX_URDF_BYTES,
-            f"{len(text)} characters, more than the {MAX_URDF_BYTES} a URDF may have",
-        )
-    match = re.search(r"<!\s*(DOCTYPE|ENTITY)", text, flags=re.IGNORECASE)
-    if match:
-        line = text.count("\n", 0, match.start()) + 1
-        raise RobotLoadError(
-            path,
-            f"line {line}: XML {match.group(1).upper()} declarations are refused "
-            "(entity expansion is unsafe); remove them and write the values out",
-        )
+    text = normalised_urdf_text(path, text)
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -169,6 +262,33 @@ def check_urdf_text(path: str, text: str) -> ET.Element:
         raise RobotLoadError(path, "the <robot> has no <link>; a URDF needs at least one link")
     _check_urdf_size(path, root)
     return root
+
+
+def check_mimic_joints(path: str, root: ET.Element, locked: Sequence[str]) -> None:
+    """Refuse a ``<mimic>`` joint that is not locked.
+
+    Pinocchio builds a mimic joint as an independent joint (one more coordinate, actuated on
+    its own), which is not the robot the URDF describes; this toolkit does not model the
+    coupling. A locked mimic joint (the Panda's second finger) is held at its value.
+
+    Raises:
+        MimicJointRefused: Naming the joint, the joint it mimics and the fix.
+    """
+    for joint in root.findall("joint"):
+        mimic = joint.find("mimic")
+        name = str(joint.get("name") or "")
+        if mimic is None or joint.get("type") == "fixed" or name in locked:
+            continue
+        leader = str(mimic.get("joint") or "")
+        raise MimicJointRefused(
+            path,
+            name,
+            leader,
+            f"joint {echo(name)} mimics {echo(leader)} (<mimic>), a coupling this toolkit does "
+            "not model (Pinocchio would make it a joint of its own, driven independently); lock "
+            "it ([robot] locked_joints) or remove its <mimic> element to make it an independent "
+            "joint",
+        )
 
 
 def _check_urdf_size(path: str, root: ET.Element) -> None:
@@ -413,10 +533,7 @@ class Robot:
         roots = self.roots
         text = self.urdf_text
         if text is None and self.urdf_path is not None:
-            try:
-                text = self.urdf_path.read_text(encoding="utf-8")
-            except (OSError, UnicodeDecodeError) as exc:
-                raise RobotLoadError(label, f"cannot read it ({clip(str(exc))})") from exc
+            text = read_urdf_text(self.urdf_path)
         # what assimp will open, checked before it opens it; then what the viewer will open
         check_urdf_meshes(label, check_urdf_text(label, text or ""), dirs, roots)
         try:
@@ -582,6 +699,7 @@ def load_robot(
     gravity: Sequence[float] | np.ndarray | None = None,
     package_dirs: Sequence[str | Path] = (),
     base_dir: str | Path | None = None,
+    trust_package_dirs: bool | None = None,
 ) -> Robot:
     """Load a robot from a URDF file or from example-robot-data by name.
 
@@ -592,9 +710,14 @@ def load_robot(
         locked_joints: Joint names to lock at zero (e.g. the Panda's fingers), or a mapping
             name → value [rad or m] locking each joint at its value (:func:`locked_configuration`).
         gravity: Gravity vector (3,) [m/s²] overriding Pinocchio's default (0, 0, −9.81).
-        package_dirs: Extra folders to resolve ``package://`` mesh paths.
+        package_dirs: Extra folders to resolve ``package://`` mesh paths. Each widens where
+            meshes and textures may be read from, so none may be the file-system root, the
+            home folder (or a folder holding it) or a folder above ``base_dir``
+            (:func:`check_package_dirs`) unless ``trust_package_dirs``.
         base_dir: Folder relative paths are resolved against (the spec file's folder; the
             current directory when None). Given, it is searched for meshes too.
+        trust_package_dirs: Accept any ``package_dirs`` folder. None (the default): true only
+            when the environment variable :data:`TRUST_PACKAGE_DIRS_ENV` is ``1``.
 
     Returns:
         The loaded :class:`Robot`.
@@ -607,6 +730,8 @@ def load_robot(
             ``package_dirs``, ``base_dir``, the example-robot-data tree).
         InconsistentInertia, SingularMassMatrix: Unphysical inertial parameters
             (:func:`check_nominal_inertias`).
+        UnsafePackageDir: A ``package_dirs`` folder too wide (:func:`check_package_dirs`).
+        MimicJointRefused: A ``<mimic>`` joint that is not locked (:func:`check_mimic_joints`).
         UnknownExampleRobot: Unknown example name.
         JointNotFound: A locked joint that the model does not have.
         RobotLoadError: A locked value that is not finite, outside the joint's position
@@ -623,21 +748,27 @@ def load_robot(
     base_arg = arg.path(base_dir, "base_dir", optional=True)
     if (urdf_path is None) == (example is None):
         raise RobotLoadError("<none>", "give exactly one of urdf=... and example=...")
+    if trust_package_dirs is not None and not isinstance(trust_package_dirs, bool):
+        raise InvalidArgument("trust_package_dirs", "a bool or None", trust_package_dirs)
     base = base_arg if base_arg is not None else Path.cwd()
     dirs: list[Path] = [p if p.is_absolute() else base / p for p in extra_dirs]
     if example is not None:
         path, erd = resolve_example_robot(example)
-        dirs.extend(erd)
         name = example
     else:
         assert urdf_path is not None
         path = urdf_path if urdf_path.is_absolute() else base / urdf_path
         name = path.stem
+        erd = []
+    trusted = trust_package_dirs if trust_package_dirs is not None else _trusted_by_env()
+    if not trusted:
+        check_package_dirs(str(path), list(zip(extra_dirs, dirs, strict=True)), base)
+    dirs.extend(erd)
     dirs.append(path.parent)
     if base_arg is not None:
         dirs.append(base)
 
-    text = _read_urdf(path)
+    text = read_urdf_text(path)
     return robot_from_urdf_text(
         text,
         path=path,
@@ -648,26 +779,64 @@ def load_robot(
     )
 
 
-def _read_urdf(path: Path) -> str:
-    """The URDF's text, refusing what is missing, too large or not a file (one line)."""
-    label = str(path)
+#: The environment variable that, set to ``1``, trusts every ``package_dirs`` folder (the
+#: explicit opt-in of README "Errors"; a spec cannot set it).
+TRUST_PACKAGE_DIRS_ENV = "CONSTRAINED_CONTROL_TRUST_PACKAGE_DIRS"
+
+
+def _trusted_by_env() -> bool:
+    return os.environ.get(TRUST_PACKAGE_DIRS_ENV, "").strip() == "1"
+
+
+def check_package_dirs(urdf: str, folders: Sequence[tuple[Path, Path]], base: Path) -> None:
+    """Refuse ``package_dirs`` folders that would let a robot read far beyond its own files.
+
+    A package folder widens where meshes and textures may come from (and the viewer embeds
+    them in ``replay.html``), so it may not be the file-system root, the home folder or a
+    folder holding it, nor a folder above ``base`` (the spec's own folder), symbolic links
+    followed. ``base`` itself is allowed (it is searched anyway), and so is any folder inside
+    or beside it. Set :data:`TRUST_PACKAGE_DIRS_ENV` to ``1`` (or pass
+    ``trust_package_dirs=True`` to :func:`load_robot`) to accept any folder.
+
+    Args:
+        urdf: The URDF (for messages).
+        folders: (folder as given, folder resolved against ``base``) pairs.
+        base: The spec's folder (the current directory for the Python API).
+
+    Raises:
+        UnsafePackageDir: Naming the folder, where it resolves to and the fix.
+    """
+    real_base = Path(os.path.realpath(base))
+    home = Path(os.path.realpath(Path.home())) if _home_known() else None
+    for given, folder in folders:
+        real = Path(os.path.realpath(folder))
+        if real == real_base:
+            continue
+        if real == Path(real.anchor):
+            why = "the file-system root"
+        elif home is not None and (real == home or home.is_relative_to(real)):
+            why = "the home folder" if real == home else "a folder holding the home folder"
+        elif real_base.is_relative_to(real):
+            why = "a folder above the spec's folder"
+        else:
+            continue
+        raise UnsafePackageDir(
+            urdf,
+            str(given),
+            str(real),
+            f"package_dirs entry {echo_path(given)} resolves to {echo_path(real)}, {why}: it "
+            "would let the robot's meshes and textures be read from any file there (and "
+            "embedded in replay.html); name the folder that holds the meshes, inside or beside "
+            f"the spec's folder, or set {TRUST_PACKAGE_DIRS_ENV}=1 to trust it",
+        )
+
+
+def _home_known() -> bool:
     try:
-        if not path.is_file():
-            raise RobotLoadError(label, "file not found; check the path (relative to the spec)")
-        size = path.stat().st_size
-        if size > MAX_URDF_BYTES:
-            raise ModelTooLarge(
-                label,
-                "bytes",
-                size,
-                MAX_URDF_BYTES,
-                f"file is {size} bytes, more than the {MAX_URDF_BYTES} a URDF may have",
-            )
-        return path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise RobotLoadError(label, f"cannot read it as UTF-8 text ({clip(str(exc))})") from exc
-    except OSError as exc:
-        raise RobotLoadError(label, os_problem(exc, label)) from exc
+        Path.home()
+    except (RuntimeError, KeyError):
+        return False
+    return True
 
 
 def robot_from_urdf_text(
@@ -691,8 +860,10 @@ def robot_from_urdf_text(
     locked = _locked_argument(locked_joints)
     g = arg.vector(gravity, "gravity", 3) if gravity is not None else None
     dirs = arg.paths(package_dirs, "package_dirs")
-    label = str(file) if file is not None else "<urdf text>"
+    label = str(file) if file is not None else f"<{name}>" if name else "<urdf text>"
+    text = normalised_urdf_text(label, text)
     root = check_urdf_text(label, text)
+    check_mimic_joints(label, root, list(locked))
     roots = allowed_roots([*([file.parent] if file is not None else []), *dirs])
     check_urdf_meshes(label, root, [str(d) for d in dirs], roots)
     try:
@@ -921,6 +1092,26 @@ def _check_mass_matrix(label: str, model: pin.Model, massless: set[str]) -> None
         if eig[0] > _SINGULAR_RATIO * eig[-1] and eig[-1] > 0.0:
             return
         vectors = vecs[:, eig <= _SINGULAR_RATIO * max(float(eig[-1]), 0.0)]
+    heavy = [
+        (float(model.inertias[j].mass), j)
+        for j in range(1, model.njoints)
+        if not float(model.inertias[j].mass) <= MAX_BODY_MASS
+    ]
+    if heavy:
+        mass, j = max(heavy)
+        carried_by = [
+            str(f.name) for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == j
+        ]
+        raise SingularMassMatrix(
+            label,
+            [str(model.names[j])],
+            carried_by,
+            ratio,
+            f"M(q) cannot be resolved in double precision (lambda_min/lambda_max = {ratio:.2g}): "
+            f"joint {echo(str(model.names[j]))} carries {mass:.3g} kg (links "
+            f"{echo_names(carried_by)}), more than {MAX_BODY_MASS:g} kg; give the links and "
+            "payload masses a robot can have",
+        )
     weight = np.linalg.norm(vectors, axis=1) if vectors.size else np.ones(model.nv)
     joints: list[str] = []
     links: list[str] = []
@@ -961,20 +1152,26 @@ def robot_summary(robot: Robot) -> dict[str, Any]:
 
 __all__ = [
     "EXAMPLE_ALIASES",
+    "MAX_BODY_MASS",
     "MAX_DEPTH",
     "MAX_LINKS",
     "MAX_NAME",
     "MAX_NESTING",
     "MAX_URDF_BYTES",
+    "TRUST_PACKAGE_DIRS_ENV",
     "InertiaWarning",
     "Robot",
     "available_example_robots",
     "check_inertial",
+    "check_mimic_joints",
     "check_nominal_inertias",
+    "check_package_dirs",
     "check_urdf_text",
     "example_robots_dir",
     "link_inertials",
     "load_robot",
+    "normalised_urdf_text",
+    "read_urdf_text",
     "resolve_example_robot",
     "robot_from_urdf_text",
     "robot_summary",

@@ -17,7 +17,10 @@ triangle inequality); a refusal raises :class:`InconsistentInertia`.
 τ = Y(q, v, a) θ, and :func:`parameter_bounds` an elementwise bound on |θ_true − θ_nominal|
 over an uncertainty box (the size of the uncertainty a robust controller must absorb).
 
-URDFs are read and written with yourdfpy. Mesh file names are kept exactly as written
+URDFs are read and written with yourdfpy, from the same checked text Pinocchio builds the
+nominal model from (:func:`constrained_control.robot.normalised_urdf_text`: decoded once,
+whatever the declared encoding, with no DOCTYPE or entity): pass ``text=robot.urdf_text`` to
+build the plant from exactly the nominal robot's text. Mesh file names are kept exactly as written
 (``package://...`` stays ``package://...``); relative mesh paths stay relative to the
 *original* URDF's folder, so load a perturbed URDF written elsewhere with that folder in
 ``package_dirs``.
@@ -26,6 +29,7 @@ URDFs are read and written with yourdfpy. Mesh file names are kept exactly as wr
 from __future__ import annotations
 
 import copy
+import io
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
@@ -37,14 +41,21 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
+from .. import _xml
 from ..errors import (
     FrameNotFound,
     InconsistentInertia,
     InvalidUncertainty,
     JointNotFound,
     RobotLoadError,
+    clip,
 )
-from ..robot import check_inertial, check_urdf_text, locked_configuration
+from ..robot import (
+    check_inertial,
+    check_urdf_text,
+    locked_configuration,
+    read_urdf_text,
+)
 
 __all__ = [
     "InconsistentInertia",
@@ -198,29 +209,33 @@ class _Nominal:
 
     urdf: yourdfpy.URDF
     extras: list[ET.Element]  # top-level <gazebo>, <transmission> ... kept verbatim
+    text: str  # the checked text both were read from
 
 
-def _load_urdf(urdf_path: Path) -> _Nominal:
+def _load_urdf(urdf_path: Path, text: str | None = None) -> _Nominal:
+    """The nominal URDF, read once: ``text`` (the nominal robot's ``urdf_text``) or the
+    file's checked text, and yourdfpy given those very characters (as UTF-8 without a
+    declaration), never the file to decode by itself."""
     path = Path(urdf_path)
-    if not path.is_file():
-        raise RobotLoadError(str(path), "file not found; check the path")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RobotLoadError(str(path), f"cannot read it as UTF-8 text ({exc})") from exc
-    check_urdf_text(str(path), text)  # no DOCTYPE/ENTITY, well-formed, <robot> root
+    if text is None:
+        if not path.is_file():
+            raise RobotLoadError(str(path), "file not found; check the path")
+        text = read_urdf_text(path)  # decoded once, no DOCTYPE/ENTITY in any encoding
+    root = check_urdf_text(str(path), text)  # well-formed, <robot> root, size bounds
+    body = _xml.strip_declaration(text).encode("utf-8")
     try:
         urdf = yourdfpy.URDF.load(
-            str(path),
+            io.BytesIO(body),
             build_scene_graph=False,
             load_meshes=False,
+            mesh_dir=str(path.parent),
             # Keep mesh file names as written (the default handler makes them absolute).
             filename_handler=yourdfpy.filename_handler_null,
         )
     except Exception as exc:  # yourdfpy/lxml raise assorted types on bad files
-        raise RobotLoadError(str(path), f"yourdfpy cannot read it ({exc})") from exc
-    extras = [el for el in ET.fromstring(text) if el.tag not in _YOURDFPY_TAGS]
-    return _Nominal(urdf, extras)
+        raise RobotLoadError(str(path), f"yourdfpy cannot read it ({clip(str(exc))})") from exc
+    extras = [el for el in root if el.tag not in _YOURDFPY_TAGS]
+    return _Nominal(urdf, extras, text)
 
 
 def _is_massive(link: yourdfpy.Link) -> bool:
@@ -371,14 +386,18 @@ class LinkDraw:
     com_offset: Vec3
 
 
-def random_link_draws(urdf_path: Path, uncertainty: Uncertainty, seed: int = 0) -> list[LinkDraw]:
+def random_link_draws(
+    urdf_path: Path, uncertainty: Uncertainty, seed: int = 0, *, text: str | None = None
+) -> list[LinkDraw]:
     """The random draws :func:`perturb_urdf` makes for ``(uncertainty, seed)``, one per link
     with mass > 0 in file order (the same generator, in the same order).
+
+    ``text``: the nominal URDF's checked text (``robot.urdf_text``) instead of the file's.
 
     Raises:
         RobotLoadError: The URDF cannot be read.
     """
-    nominal = _load_urdf(Path(urdf_path))
+    nominal = _load_urdf(Path(urdf_path), text)
     draw = _random_draw(uncertainty, seed)
     out = []
     for link in nominal.urdf.robot.links:
@@ -404,6 +423,7 @@ def perturb_urdf(
     uncertainty: Uncertainty | None = None,
     payload: Payload | None = None,
     seed: int = 0,
+    text: str | None = None,
 ) -> str:
     """Write the truth plant's URDF: the nominal one with other inertial parameters.
 
@@ -417,6 +437,8 @@ def perturb_urdf(
         uncertainty: Box of random perturbations (None: no random change).
         payload: An extra body fixed to a link (link ``payload``, fixed joint ``payload_joint``).
         seed: Seed of the random draws.
+        text: The nominal URDF's checked text (``robot.urdf_text``, what the nominal model was
+            built from); None: the file's, read and checked here the same way.
 
     Returns:
         The URDF XML text (a comment on its second line records how it was made). Mesh file
@@ -428,7 +450,7 @@ def perturb_urdf(
         FrameNotFound: An override or the payload names a link the URDF does not have.
         InconsistentInertia: A changed or added link would not be a physical rigid body.
     """
-    nominal = _load_urdf(Path(urdf_path))
+    nominal = _load_urdf(Path(urdf_path), text)
     draw = _random_draw(uncertainty, seed) if uncertainty is not None else None
     out = _perturb(nominal, overrides=overrides, draw=draw, payload=payload)
     header = (
@@ -589,6 +611,7 @@ def parameter_bounds(
     samples: int = 64,
     seed: int = 0,
     locked_joints: Sequence[str] | Mapping[str, float] = (),
+    text: str | None = None,
 ) -> np.ndarray:
     """Elementwise bound on |θ_true − θ_nominal| over an uncertainty box.
 
@@ -615,6 +638,7 @@ def parameter_bounds(
         seed: First seed of the random draws.
         locked_joints: Joints locked (at zero, or name → value), as in the nominal robot
             (``load_robot``).
+        text: The nominal URDF's checked text (``robot.urdf_text``) instead of the file's.
 
     Returns:
         The bound (10 (njoints − 1),), ordered as :func:`dynamic_parameters`; exactly zero for
@@ -628,10 +652,10 @@ def parameter_bounds(
     if samples < 0:
         raise ValueError(f"samples = {samples} must be >= 0")
     path = Path(urdf_path)
-    nominal = _load_urdf(path)
+    nominal = _load_urdf(path, text)
     urdf = nominal.urdf
     _check_names(urdf, overrides, payload)
-    model = _model_from_text(path.read_text(encoding="utf-8"), locked_joints, str(path))
+    model = _model_from_text(nominal.text, locked_joints, str(path))
     bodies = _BodyMap(model, str(path))
 
     draw_sets: list[dict[str, _Draw]] = []  # one per sample or corner: link name → draw
