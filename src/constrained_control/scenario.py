@@ -16,7 +16,14 @@ from typing import Any, Literal
 import numpy as np
 
 from .constraint import ConstraintSet, FrameConstraint
-from .errors import ConstrainedControlError, JointNotFound, SpecError, TooManyConstraints
+from .errors import (
+    ConstrainedControlError,
+    JointNotFound,
+    NoPositionCoordinate,
+    SpecError,
+    TooManyConstraints,
+    echo,
+)
 from .reduced import ReducedDynamics, check_rank
 from .robot import Robot, load_robot
 from .spec import ConstraintSpec, ScenarioSpec, read_spec, validate_spec
@@ -79,19 +86,23 @@ class Scenario:
                 robot.frame_id(c.frame)
                 items.append(FrameConstraint(c.frame, build_surface(c), c.tool_point, c.held_axis))
         constraint = ConstraintSet(robot, items)
+        with _Context(f"{where}: [initial]"):
+            q = _initial_configuration(robot, spec, where)
         with _Context(f"{where}: [[constraint]]"):
+            # Refused before anything is computed (or compiled) for a model left without motion.
+            if robot.nv == 1:
+                raise NoPositionCoordinate(constraint.m, robot.nv)
+            if constraint.m > robot.nv:
+                raise TooManyConstraints(constraint.m, robot.nv)
             if constraint.m == robot.nv:
                 # As many rows as joints: redundant rows are the likelier mistake.
-                _, J = constraint.compute_jacobian(_initial_configuration(robot, spec, where))
+                _, J = constraint.compute_jacobian(q)
                 check_rank(J)
-            if constraint.m >= robot.nv:
                 raise TooManyConstraints(constraint.m, robot.nv)
         with _Context(f"{where}: [partition] force_coordinates"):
             dynamics = ReducedDynamics(
                 robot, constraint, force_coordinates=spec.partition.force_coordinates
             )
-        with _Context(f"{where}: [initial]"):
-            q = _initial_configuration(robot, spec, where)
         with _Context(f"{where}: [initial] (projecting onto the constraint)"):
             q0 = dynamics.project(q)
             constraint.check_start(q0)  # a tool axis along +∇h, an orientation past 90°
@@ -117,6 +128,13 @@ def _initial_configuration(robot: Robot, spec: ScenarioSpec, where: str) -> np.n
         return np.array(init.q, dtype=float)
     q = robot.neutral()
     for name, value in (init.joints or {}).items():
+        if name in robot.locked:
+            raise SpecError(
+                where,
+                "[initial]",
+                f"key 'joints': joint {echo(name)} is locked ([robot] locked_joints, at "
+                f"{robot.locked[name]:g}); drop it from [initial] joints, or unlock it",
+            )
         if name not in robot.joint_names_v:
             raise JointNotFound(name, robot.joint_names_v)
         q[robot.joint_v_index(name)] = value

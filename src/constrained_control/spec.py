@@ -80,6 +80,45 @@ NonNegativeRange = Annotated[
 ]
 
 
+#: Largest gravity component [m/s²] a spec may give (100 g).
+MAX_GRAVITY = 1e3
+#: Largest disturbance torque [N m] a spec may give (a value or an amplitude, per joint).
+MAX_DISTURBANCE = 1e6
+#: Largest Baumgarte drift gain [rad/s] (its square must stay a finite stiffness).
+MAX_BAUMGARTE = 1e6
+#: The controller's scale α of T11 = αI lies in [1/MAX_ALPHA, MAX_ALPHA] (Γ/α and α² R⁻¹
+#: must stay finite and nonzero).
+MAX_ALPHA = 1e6
+#: Lowest control rate [Hz] (the control period 1/rate must be a finite number of seconds).
+MIN_RATE = 1e-3
+#: Largest mass [kg] of a plant link or payload (heavier: M(q) is unresolvable).
+MAX_MASS = 1e6
+
+
+def _square_matrix(v: list[list[float]]) -> list[list[float]]:
+    lengths = [len(row) for row in v]
+    if not v or any(n != len(v) for n in lengths):
+        raise ValueError(
+            f"a matrix needs p rows of p numbers each (got rows of lengths {lengths[:8]}); "
+            "give a square matrix, a list (its diagonal) or a number"
+        )
+    return v
+
+
+#: A square matrix, given as its rows.
+Matrix = Annotated[list[list[float]], AfterValidator(_square_matrix)]
+
+
+def _bounded(limit: float, what: str) -> Any:
+    def check(v: Any) -> Any:
+        values = v if isinstance(v, list) else [v]
+        if any(abs(x) > limit for x in values):
+            raise ValueError(f"{what} must be at most {limit:g} in magnitude")
+        return v
+
+    return AfterValidator(check)
+
+
 def _nonzero(v: list[float], what: str) -> list[float]:
     if math.sqrt(sum(x * x for x in v)) < 1e-12:
         raise ValueError(f"the {what} is the zero vector; give a nonzero direction")
@@ -99,7 +138,7 @@ class RobotSpec(BaseModel):
     example: Name | None = None
     urdf: PathText | None = None
     locked_joints: Names | Annotated[dict[Name, float], Field(max_length=MAX_NAMES)] = []
-    gravity: Vec3 | None = None
+    gravity: Annotated[Vec3, _bounded(MAX_GRAVITY, "each gravity component [m/s^2]")] | None = None
     package_dirs: Annotated[list[PathText], Field(max_length=MAX_NAMES)] = []
     limits: bool = True
 
@@ -199,7 +238,7 @@ class InitialSpec(BaseModel):
 
 Number = float
 NumberOrList = float | list[float]
-MatrixLike = float | list[float] | list[list[float]]
+MatrixLike = float | list[float] | Matrix
 NonNegative = Annotated[float, Field(ge=0.0)]
 
 
@@ -277,6 +316,19 @@ class TrajectorySpec(BaseModel):
                 "the raster's spacing must be > 0 m (the largest distance between passes), "
                 "e.g. 0.02"
             )
+        return v
+
+    @field_validator("points")
+    @classmethod
+    def _points(cls, v: list[list[float]] | None) -> list[list[float]] | None:
+        if v is not None:
+            lengths = [len(p) for p in v]
+            if not v or min(lengths) == 0 or len(set(lengths)) > 1:
+                raise ValueError(
+                    "waypoints are points of one size, at least one value each (got "
+                    f"points of sizes {lengths[:8]}); give one value per position coordinate "
+                    "(3 world values [m] in task space) for every time"
+                )
         return v
 
     @model_validator(mode="after")
@@ -405,13 +457,13 @@ class ControllerSpec(BaseModel):
 
     model_config = _CONFIG
     kind: Literal["mnif", "optimal", "computed_torque"] = "mnif"
-    rate: PositiveFloat = 1000.0
-    alpha: PositiveFloat | None = None
+    rate: Annotated[float, Field(ge=MIN_RATE)] = 1000.0
+    alpha: Annotated[float, Field(ge=1.0 / MAX_ALPHA, le=MAX_ALPHA)] | None = None
     Gamma: MatrixLike | None = None
     Rinv: MatrixLike | Literal["inertia"] | None = None
     bandwidth: PositiveFloat = 20.0
     K: MatrixLike | None = None
-    Q: list[list[float]] | None = None
+    Q: Matrix | None = None
     R: MatrixLike | None = None
     force_gain: PositiveFloat = 20.0
     force_feedforward: Literal["desired", "commanded"] | None = None
@@ -445,7 +497,7 @@ class LinkSpec(BaseModel):
 
     model_config = _CONFIG
     name: Name
-    mass: PositiveFloat | PositiveRange | None = None
+    mass: Annotated[PositiveFloat | PositiveRange, _bounded(MAX_MASS, "a mass [kg]")] | None = None
     com: Vec3 | None = None
     inertia: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
 
@@ -458,7 +510,7 @@ class PayloadSpec(BaseModel):
 
     model_config = _CONFIG
     link: Name
-    mass: PositiveFloat | PositiveRange
+    mass: Annotated[PositiveFloat | PositiveRange, _bounded(MAX_MASS, "a mass [kg]")]
     com: Vec3 = [0.0, 0.0, 0.0]
     inertia: Annotated[list[float], Field(min_length=6, max_length=6)] = [0.0] * 6
 
@@ -501,13 +553,24 @@ class PlantSpec(BaseModel):
     """
 
     model_config = _CONFIG
-    seed: int | None = None
-    mass_scale: Annotated[list[float], Field(min_length=2, max_length=2)] = [1.0, 1.0]
-    inertia_scale: Annotated[list[float], Field(min_length=2, max_length=2)] = [1.0, 1.0]
+    seed: Annotated[int, Field(ge=0)] | None = None
+    mass_scale: PositiveRange = [1.0, 1.0]
+    inertia_scale: NonNegativeRange = [1.0, 1.0]
     com_offset: NonNegative = 0.0
     link: Annotated[list[LinkSpec], Field(max_length=MAX_NAMES)] = []
     payload: PayloadSpec | None = None
     two_link: TwoLinkSpec | None = None
+
+    @model_validator(mode="after")
+    def _one_way_to_set_links(self) -> PlantSpec:
+        if self.two_link is not None and self.link:
+            names = ", ".join(repr(link.name) for link in self.link[:4])
+            raise ValueError(
+                "two_link sets link2 from the paper's (a, b, c) (link1 massless), and "
+                f"[[plant.link]] sets {names} too: the plant would be neither; give the arm's "
+                "parameters one way, two_link or [[plant.link]] tables"
+            )
+        return self
 
 
 class DisturbanceSpec(BaseModel):
@@ -520,8 +583,10 @@ class DisturbanceSpec(BaseModel):
 
     model_config = _CONFIG
     kind: Literal["none", "constant", "sine", "step"] = "none"
-    value: NumberOrList = 0.0
-    amplitude: NumberOrList = 0.0
+    value: Annotated[NumberOrList, _bounded(MAX_DISTURBANCE, "a disturbance torque [N m]")] = 0.0
+    amplitude: Annotated[
+        NumberOrList, _bounded(MAX_DISTURBANCE, "a disturbance amplitude [N m]")
+    ] = 0.0
     frequency: NonNegative = 0.0
     phase: float | Range = 0.0
     time: NonNegative = 0.0
@@ -568,8 +633,8 @@ class SimulationSpec(BaseModel):
     substeps: Annotated[int, Field(ge=1)] = 1
     integrator: Literal["rk4", "scipy"] = "rk4"
     drift: Literal["projection", "baumgarte", "both", "none"] = "both"
-    baumgarte: NonNegative = 20.0
-    seed: int = 0
+    baumgarte: Annotated[float, Field(ge=0.0, le=MAX_BAUMGARTE)] = 20.0
+    seed: Annotated[int, Field(ge=0)] = 0
     max_position_error: PositiveFloat = 3.0
     max_torque: PositiveFloat = 1e4
     tolerance: ToleranceSpec = ToleranceSpec()
@@ -707,7 +772,7 @@ def _field_of(err: Mapping[str, Any]) -> tuple[Any, ...]:
     """An error's location up to the first union-member tag (the field that failed)."""
     out = []
     for part in err.get("loc", ()):
-        if isinstance(part, str) and not part.isidentifier():
+        if isinstance(part, str) and (not part.isidentifier() or part in _TYPE_TAGS):
             break
         out.append(part)
     return tuple(out)
@@ -718,13 +783,16 @@ def _error_rank(err: Mapping[str, Any]) -> int:
 
     An unknown key explains a "missing" one (a typo): it comes first. A number-or-range key
     given a list fails as "not a number" too (the other member of the union): the range's own
-    problem (low > high, a value out of bounds) comes before that.
+    problem (low > high, a value out of bounds) comes before that. Likewise a key taking a list
+    or a table (``locked_joints``) given a table: the table's problem (a NaN value) first.
     """
     if err.get("type") == "extra_forbidden":
         return 0
     kind = str(err.get("type", ""))
     if kind.endswith("_type") and isinstance(err.get("input"), list):
         return 2
+    if kind == "list_type" and isinstance(err.get("input"), dict):
+        return 2  # a table given where a list or a table fits: the table's own problem first
     return 1
 
 
@@ -959,11 +1027,17 @@ def read_spec(path: str | Path) -> tuple[ScenarioSpec, Path]:
 
 __all__ = [
     "CONSTRAINT_KEYS",
+    "MAX_ALPHA",
+    "MAX_BAUMGARTE",
     "MAX_DESCRIPTION",
+    "MAX_DISTURBANCE",
+    "MAX_GRAVITY",
+    "MAX_MASS",
     "MAX_NAMES",
     "MAX_PATH",
     "MAX_SPEC_BYTES",
     "MAX_SPEC_NESTING",
+    "MIN_RATE",
     "TRAJECTORY_KEYS",
     "ComputedTorqueSpec",
     "ConstraintSpec",

@@ -112,6 +112,8 @@ PATH_RATE = 200.0
 MAX_PATH_SAMPLES = 100_001
 #: Most passes of a raster.
 MAX_RASTER_PASSES = 10_000
+#: Longest edge of a raster [m] (its lengths and pass count must stay finite numbers).
+MAX_RASTER_EDGE = 1e3
 #: A given point (circle centre, waypoint, raster corner) farther than this from the surface is
 #: refused as off the surface [m].
 OFF_SURFACE_TOLERANCE = 0.05
@@ -394,17 +396,28 @@ class TaskPath:
 
 
 def _check_samples(duration: float, what: str) -> None:
-    samples = math.ceil(duration * PATH_RATE) + 1
-    if samples > MAX_PATH_SAMPLES:
-        limit = (MAX_PATH_SAMPLES - 1) / PATH_RATE
+    limit = (MAX_PATH_SAMPLES - 1) / PATH_RATE
+    if not (math.isfinite(duration) and duration <= limit):
         raise InvalidTrajectory(
             f"the {what} lasts {duration:.4g} s, longer than the {limit:g} s a task path may; "
             "shorten it"
         )
 
 
+def _floats(value: Any, what: str) -> np.ndarray:
+    """``value`` as a float array; ragged lists or non-numbers are an InvalidTrajectory."""
+    if isinstance(value, str | bytes):
+        raise InvalidTrajectory(f"{what} must be numbers [m], got {echo(value)}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InvalidTrajectory(
+            f"{what} must be numbers [m] in lists of one length, got {echo(value)}"
+        ) from exc
+
+
 def _vec3(value: Any, what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    arr = _floats(value, what).reshape(-1)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise InvalidTrajectory(f"{what} must be 3 finite numbers [m], got {echo(value)}")
     return arr
@@ -472,8 +485,8 @@ def waypoint_path(
             points not of 3 finite values, a path too long.
         UnreachablePath: A waypoint off the surface (with its time).
     """
-    t = np.asarray(times, dtype=float).reshape(-1)
-    pts = np.asarray(points, dtype=float)
+    t = _floats(times, "the waypoint times").reshape(-1)
+    pts = _floats(points, "the waypoints")
     if t.size < 2 or pts.ndim != 2 or pts.shape != (t.size, 3):
         raise InvalidTrajectory(
             "task-space waypoints need k >= 2 times and k points of 3 values [m] each "
@@ -538,7 +551,7 @@ def raster_path(
         UnreachablePath: A corner of the rectangle off the surface (with the time it is met).
     """
     c = _vec3(corner, "the raster's corner")
-    e = np.asarray(edges, dtype=float)
+    e = _floats(edges, "the raster's edges")
     if e.shape != (2, 3) or not np.all(np.isfinite(e)):
         raise InvalidTrajectory(
             f"the raster's edges must be two vectors of 3 finite numbers [m], got {echo(edges)}"
@@ -548,17 +561,25 @@ def raster_path(
             f"the raster's spacing must be > 0 m (the distance between passes), got {echo(spacing)}"
         )
     speed = _positive(speed, "the raster's speed [m/s]")
-    lu, lv = float(np.linalg.norm(e[0])), float(np.linalg.norm(e[1]))
+    with np.errstate(over="ignore"):  # an overflowing length is refused just below
+        lu, lv = float(np.linalg.norm(e[0])), float(np.linalg.norm(e[1]))
+    if not (math.isfinite(lu) and math.isfinite(lv) and lu <= MAX_RASTER_EDGE >= lv):
+        raise InvalidTrajectory(
+            f"the raster's edges are {lu:.3g} m and {lv:.3g} m long, more than the "
+            f"{MAX_RASTER_EDGE:g} m a raster may have; give the rectangle's sides [m]"
+        )
     if lu < 1e-9 or lv < 1e-9:
         raise InvalidTrajectory("the raster's edges must be nonzero vectors")
     if float(np.linalg.norm(np.cross(e[0], e[1]))) < 1e-6 * lu * lv:
         raise InvalidTrajectory(
             "the raster's two edges are parallel; give two sides of a rectangle"
         )
-    passes = math.ceil(lv / float(spacing) - 1e-9) + 1
+    ratio = lv / float(spacing)
+    passes = math.ceil(ratio - 1e-9) + 1 if ratio <= MAX_RASTER_PASSES else MAX_RASTER_PASSES + 1
     if passes > MAX_RASTER_PASSES:
         raise InvalidTrajectory(
-            f"the raster needs {passes} passes (edge {lv:.3g} m at spacing "
+            f"the raster needs {passes if ratio <= MAX_RASTER_PASSES else 'more'} passes "
+            f"(edge {lv:.3g} m at spacing "
             f"{float(spacing):.3g} m), more than {MAX_RASTER_PASSES}; raise the spacing"
         )
     verts, _ = raster_vertices(c, e, float(spacing))

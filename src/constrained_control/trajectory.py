@@ -241,8 +241,20 @@ class _Sampled:
         return MotionSample(x, xd, xdd)
 
 
+def _floats(value: object, what: str) -> np.ndarray:
+    """``value`` as a float array; ragged lists or non-numbers are an InvalidTrajectory."""
+    if isinstance(value, str | bytes):
+        raise InvalidTrajectory(f"{what} must be numbers, got a string")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InvalidTrajectory(
+            f"{what} must be numbers, lists of one length (got {str(exc).split(';')[0][:120]})"
+        ) from exc
+
+
 def _vector(value: float | Sequence[float] | np.ndarray, p: int, what: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = _floats(value, what)
     if arr.ndim == 0:
         arr = np.full(p, float(arr))
     arr = arr.reshape(-1)
@@ -345,9 +357,9 @@ class WaypointReference(_Sampled):
         return f"WaypointReference({t.size} points over {t[-1]:g} s, p = {self.p})"
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.times, dtype=float)
-        pts = np.asarray(self.points, dtype=float)
-        if t.ndim != 1 or t.size < 2 or pts.ndim != 2 or pts.shape[0] != t.size:
+        t = _floats(self.times, "waypoint times")
+        pts = _floats(self.points, "waypoint points")
+        if t.ndim != 1 or t.size < 2 or pts.ndim != 2 or pts.shape[0] != t.size or not pts.size:
             raise InvalidTrajectory(
                 "waypoints need k >= 2 times and k points of p values each "
                 f"(got {t.size} times and points of shape {pts.shape})"
@@ -460,8 +472,8 @@ def make_motion(
     if kind == "waypoints":
         if times is None or points is None:
             raise InvalidTrajectory("waypoints need 'times' and 'points'")
-        pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != p:
+        pts = _floats(points, "waypoint points")
+        if pts.ndim != 2 or pts.shape[1] != p or pts.shape[0] == 0:
             raise InvalidTrajectory(
                 f"each waypoint needs {p} values (one per position coordinate), "
                 f"got shape {pts.shape}"
@@ -486,7 +498,7 @@ def make_motion(
             raise InvalidTrajectory(problem)
         if relative:
             pts = pts + start
-        return WaypointReference(np.asarray(times, dtype=float), pts)
+        return WaypointReference(_floats(times, "waypoint times"), pts)
     raise InvalidTrajectory(f"unknown trajectory kind {kind!r}; use cosine, sine or waypoints")
 
 

@@ -150,9 +150,24 @@ def _finite_float(name: str, value: Any) -> float:
     return x
 
 
+def _as_float_array(name: str, value: Any) -> FloatArray:
+    """``value`` as a float array, a ragged or non-numeric one refused (InvalidGains)."""
+    if isinstance(value, str | bytes):
+        raise InvalidGains("shape", f"{name} is a string; give a number, a list or a matrix")
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InvalidGains(
+            "shape",
+            f"{name} is not a number, a list of numbers or a matrix with rows of one length "
+            f"({str(exc).split(';')[0][:120]}); give a square (p, p) matrix, a length-p list "
+            "(its diagonal) or a number",
+        ) from exc
+
+
 def _square(name: str, A: ArrayLike, p: int | None = None) -> FloatArray:
     """A finite float ``(k, k)`` array (``(p, p)`` when p is given)."""
-    arr = np.array(A, dtype=float)
+    arr = _as_float_array(name, A)
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or (p is not None and arr.shape[0] != p):
         want = f"({p}, {p})" if p is not None else "square (k, k)"
         raise InvalidGains(
@@ -185,7 +200,14 @@ def _pd_or_raise(condition: str, name: str, A: FloatArray, tol: float, fix: str)
 
 def _check_hurwitz(T12: FloatArray, alpha: float, what: str) -> None:
     """−T11⁻¹ T12 = −T12/α must be Hurwitz: every eigenvalue of T12/α has positive real part."""
-    eig = np.linalg.eigvals(T12 / alpha)
+    scaled = T12 / alpha
+    if not np.all(np.isfinite(scaled)):
+        raise InvalidGains(
+            "not_finite",
+            f"{what}/α overflows (α = {alpha:.3g}); give α and {what} of moderate size "
+            "(the paper: α = 1, Γ = 5)",
+        )
+    eig = np.linalg.eigvals(scaled)
     worst = float(np.min(eig.real))
     if not worst > 0.0:
         raise InvalidGains(
@@ -608,7 +630,7 @@ def _infer_p(p: int | None, **arrays: Any) -> int:
     for name, value in arrays.items():
         if value is None:
             continue
-        shape = np.shape(value)
+        shape = _as_float_array(name, value).shape
         if len(shape) in (1, 2):
             sizes[name] = shape[0]
     found = set(sizes.values())
@@ -628,7 +650,7 @@ def _infer_p(p: int | None, **arrays: Any) -> int:
 
 def _broadcast(name: str, value: ArrayLike, p: int) -> FloatArray:
     """Scalar → value·I, 1-D → diag(value), 2-D → as is; finite, ``(p, p)``."""
-    arr = np.array(value, dtype=float)
+    arr = _as_float_array(name, value)
     if arr.ndim == 0:
         arr = float(arr) * np.eye(p)
     elif arr.ndim == 1:
@@ -679,6 +701,12 @@ def gains_from_paper(
     if not a > 0.0:
         raise InvalidGains(
             "alpha_not_positive", f"alpha = {a:.6g} ≤ 0; T11 = αI needs α > 0 (the paper: α = 1)"
+        )
+    if not (math.isfinite(1.0 / a) and 0.0 < a * a < math.inf):
+        raise InvalidGains(
+            "alpha_not_positive",
+            f"alpha = {a:.6g} is too {'small' if a < 1.0 else 'large'}: Γ/α and α² R⁻¹ overflow "
+            "or vanish in floating point; give α of moderate size (the paper: α = 1)",
         )
     size = _infer_p(p, Gamma=Gamma, Rinv=Rinv, K=K)
     G = _broadcast("Gamma", Gamma, size)
