@@ -10,7 +10,11 @@ import pinocchio as pin
 import pytest
 
 from constrained_control import load_robot
-from constrained_control.robot import available_example_robots, example_robots_dir
+from constrained_control.robot import (
+    available_example_robots,
+    example_robots_dir,
+    resolve_example_robot,
+)
 
 from conftest import ROBOTS
 
@@ -30,7 +34,9 @@ def test_ur5_by_name():
 
 
 def test_panda_fingers_locked():
-    full = load_robot(example="panda")
+    # the full model has the mimic finger as a joint of its own, which load_robot refuses
+    path, _ = resolve_example_robot("panda")
+    full = pin.buildModelFromUrdf(str(path))
     locked = load_robot(
         example="panda", locked_joints=["panda_finger_joint1", "panda_finger_joint2"]
     )
@@ -40,7 +46,7 @@ def test_panda_fingers_locked():
     # locking does not change the arm's inertia at a configuration (fingers at zero)
     q = np.array([0.1, -0.3, 0.2, -2.2, 0.1, 2.0, 0.785])
     qf = np.concatenate([q, [0.0, 0.0]])
-    Mf = pin.crba(full.model, full.model.createData(), qf)
+    Mf = pin.crba(full, full.createData(), qf)
     Ml = pin.crba(locked.model, locked.model.createData(), q)
     np.testing.assert_allclose(Ml, Mf[:7, :7], atol=1e-12)
 

@@ -149,7 +149,6 @@ def test_resolve_ranges_draws_every_range_within_it_and_keeps_numbers() -> None:
     spec = box_spec(
         {
             "two_link": {"a": 1.0, "b": [0.2, 0.3], "c": 0.4},
-            "link": [{"name": "link2", "mass": [0.9, 1.1]}],
             "payload": {"link": "link2", "mass": [0.1, 0.5]},
         },
         disturbance={
@@ -162,7 +161,7 @@ def test_resolve_ranges_draws_every_range_within_it_and_keeps_numbers() -> None:
         noise={"q": [0.0, 1e-3], "lam": 0.2},
     )
     assert has_ranges(spec)
-    assert plant_box(spec) == ["two_link.b", "link link2 mass", "payload mass"]
+    assert plant_box(spec) == ["two_link.b", "payload mass"]
     d1, d2 = resolve_ranges(spec, 11), resolve_ranges(spec, 11)
     assert d1.params == d2.params and d1.params != resolve_ranges(spec, 12).params
     p = d1.params
@@ -170,19 +169,22 @@ def test_resolve_ranges_draws_every_range_within_it_and_keeps_numbers() -> None:
         "a",
         "b",
         "c",
-        "link2_mass",
         "payload_mass",
         "disturbance_phase",
         "disturbance_scale",
         "noise_q",
     }
-    assert (
-        0.2 <= p["b"] <= 0.3 and 0.9 <= p["link2_mass"] <= 1.1 and 0.1 <= p["payload_mass"] <= 0.5
-    )
+    assert 0.2 <= p["b"] <= 0.3 and 0.1 <= p["payload_mass"] <= 0.5
     assert 0.0 <= p["disturbance_phase"] <= 3.0 and -1 <= p["disturbance_scale"] <= 1
     s = d1.spec
     assert (s.plant.two_link.a, s.plant.two_link.c) == (1.0, 0.4)
-    assert s.plant.link[0].mass == p["link2_mass"] and s.plant.payload.mass == p["payload_mass"]
+    assert s.plant.payload.mass == p["payload_mass"]
+    # a link's mass range (two_link and [[plant.link]] together are refused: issue 23)
+    links = box_spec({"link": [{"name": "link2", "mass": [0.9, 1.1]}]})
+    assert plant_box(links) == ["link link2 mass"]
+    drawn = resolve_ranges(links, 11)
+    assert 0.9 <= drawn.params["link2_mass"] <= 1.1
+    assert drawn.spec.plant.link[0].mass == drawn.params["link2_mass"]
     k = p["disturbance_scale"]
     assert s.disturbance.value == [k * 1.0, k * -2.0] and s.disturbance.amplitude == k * 0.5
     assert s.disturbance.scale is None and s.disturbance.phase == p["disturbance_phase"]

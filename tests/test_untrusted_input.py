@@ -386,7 +386,8 @@ def test_hand_built_robot_is_checked_when_its_geometry_is_built(tmp_path: Path) 
 
 
 def test_allowed_roots_narrow_the_example_robot_data_package_dir() -> None:
-    robot = load_robot(example="panda")
+    fingers = ["panda_finger_joint1", "panda_finger_joint2"]
+    robot = load_robot(example="panda", locked_joints=fingers)
     share = robot.package_dirs[0]
     assert (share / "example-robot-data").is_dir()
     assert Path(os.path.realpath(share)) not in robot.roots  # not all of share/
