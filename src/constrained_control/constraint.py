@@ -62,6 +62,7 @@ the controller and the truth plant.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -70,7 +71,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from .errors import InvalidConstraint, StateError
+from .errors import InvalidArgument, InvalidConstraint, StateError
 from .layout import allocate, take, take2
 from .robot import Robot
 from .surfaces import (
@@ -823,11 +824,18 @@ class ConstraintSet:
     reduced model, the controller, the plant) copy the constants into their own packed
     arrays with :meth:`fill_model` and evaluate the rows with their own Data.
 
+    **Threads**: the evaluation methods share the work arrays and the Data, so each holds the
+    object's lock (re-entrant) for the whole call: calls from several threads are serialized
+    and give the serial results. For parallel speed use one object per thread (or process).
+    It pickles as its inputs (``robot``, ``constraints``) and is rebuilt on unpickling.
+
     Args:
         robot: The robot whose frames are constrained.
-        constraints: The frame constraints, stacked in order.
+        constraints: The frame constraints, stacked in order (a list, also of one).
 
     Raises:
+        InvalidArgument: ``robot`` is not a :class:`~constrained_control.robot.Robot`, or
+            ``constraints`` is not a list (a single :class:`FrameConstraint` included).
         FrameNotFound: A constraint names a frame the model does not have.
         InvalidConstraint: No constraint given, or a constraint that is not a
             :class:`FrameConstraint`.
@@ -836,6 +844,14 @@ class ConstraintSet:
     def __init__(self, robot: Robot, constraints: Sequence[FrameConstraint]) -> None:
         from . import compiled
 
+        if not isinstance(robot, Robot):
+            raise InvalidArgument("robot", "a Robot (load_robot(...))", robot)
+        if isinstance(constraints, FrameConstraint | str | bytes) or not isinstance(
+            constraints, Sequence
+        ):
+            raise InvalidArgument(
+                "constraints", "a list of FrameConstraint objects (one: [constraint])", constraints
+            )
         if not constraints:
             raise InvalidConstraint("no constraint given; add at least one [[constraint]]")
         for c in constraints:
@@ -843,6 +859,7 @@ class ConstraintSet:
                 raise InvalidConstraint(
                     f"constraints must be FrameConstraint objects, got {type(c).__name__}"
                 )
+        self._lock = threading.RLock()
         self.robot = robot
         self.constraints = tuple(constraints)
         self.frame_ids = [robot.frame_id(c.frame) for c in self.constraints]
@@ -860,6 +877,10 @@ class ConstraintSet:
 
     def __repr__(self) -> str:
         return f"ConstraintSet({self.robot.name}: {'; '.join(self.labels)}, m = {self.m})"
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the inputs; unpickling builds a new set (its own Data and arrays)."""
+        return (ConstraintSet, (self.robot, list(self.constraints)))
 
     # ------------------------------------------------------------------ description
     @property
@@ -912,10 +933,11 @@ class ConstraintSet:
         """
         q, _ = check_state(self.robot, q)
         model, data = self.robot.model, self._data
-        pin.framesForwardKinematics(model, data, q)
-        points = self.compute_points(q)
-        for c, fid, p in zip(self.constraints, self.frame_ids, points, strict=True):
-            R = data.oMf[fid].rotation
+        with self._lock:
+            pin.framesForwardKinematics(model, data, q)
+            points = self.compute_points(q)
+            rotations = [data.oMf[fid].rotation.copy() for fid in self.frame_ids]
+        for c, R, p in zip(self.constraints, rotations, points, strict=True):
             if c.surface.rotation:
                 why = c.surface.check_start(p, R)
                 if why:
@@ -984,18 +1006,19 @@ class ConstraintSet:
         """Φ, J, J̇, γ, the points and the normals at (q, v) (copies)."""
         q, v = check_state(self.robot, q, v)
         model, data, fr = self.robot.model, self._data, self._frames
-        pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
-        self._run(MODE_TERMS, v, H4, J6, dJ6, _EMPTY1, _EMPTY1)
-        w = self._work
-        return ConstraintTerms(
-            w.phi.copy(),
-            w.J.copy(),
-            w.Jdot.copy(),
-            w.gamma.copy(),
-            w.points.copy(),
-            w.normals.copy(),
-        )
+        with self._lock:
+            pin.computeJointJacobiansTimeVariation(model, data, q, v)
+            H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
+            self._run(MODE_TERMS, v, H4, J6, dJ6, _EMPTY1, _EMPTY1)
+            w = self._work
+            return ConstraintTerms(
+                w.phi.copy(),
+                w.J.copy(),
+                w.Jdot.copy(),
+                w.gamma.copy(),
+                w.points.copy(),
+                w.normals.copy(),
+            )
 
     def evaluate(self, q: np.ndarray, v: np.ndarray | None = None) -> ConstraintEvaluation:
         """Return Φ(q) (m,), J(q) (m, nv) and γ(q, v) = J̇ v (m,) at the state (q, v).
@@ -1010,34 +1033,38 @@ class ConstraintSet:
     def compute_phi(self, q: np.ndarray) -> np.ndarray:
         """Return only Φ(q) (m,) [m] (forward kinematics, no Jacobian)."""
         q, _ = check_state(self.robot, q)
-        pin.forwardKinematics(self.robot.model, self._data, q)
-        H4 = self._frames.placements(self._data)
-        self._run(MODE_PHI, _EMPTY1, H4, _EMPTY2, _EMPTY2, _EMPTY1, _EMPTY1)
-        return self._work.phi.copy()
+        with self._lock:
+            pin.forwardKinematics(self.robot.model, self._data, q)
+            H4 = self._frames.placements(self._data)
+            self._run(MODE_PHI, _EMPTY1, H4, _EMPTY2, _EMPTY2, _EMPTY1, _EMPTY1)
+            return self._work.phi.copy()
 
     def compute_points(self, q: np.ndarray) -> np.ndarray:
         """The constrained points at q (k, 3) [m], world axes."""
-        self.compute_phi(q)
-        return self._work.points.copy()
+        with self._lock:
+            self.compute_phi(q)
+            return self._work.points.copy()
 
     def compute_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (Φ(q) (m,), J(q) (m, nv)) without the velocity terms."""
         q, _ = check_state(self.robot, q)
         model, data, fr = self.robot.model, self._data, self._frames
-        pin.computeJointJacobians(model, data, q)
-        H4, J6 = fr.placements(data), fr.jacobians(data)
-        self._run(MODE_JACOBIAN, _EMPTY1, H4, J6, _EMPTY2, _EMPTY1, _EMPTY1)
-        return self._work.phi.copy(), self._work.J.copy()
+        with self._lock:
+            pin.computeJointJacobians(model, data, q)
+            H4, J6 = fr.placements(data), fr.jacobians(data)
+            self._run(MODE_JACOBIAN, _EMPTY1, H4, J6, _EMPTY2, _EMPTY1, _EMPTY1)
+            return self._work.phi.copy(), self._work.J.copy()
 
     def compute_drift(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """γ(q, v) = J̇ v (m,) [m/s²] at any velocity (forward kinematics with q̈ = 0)."""
         q, v = check_state(self.robot, q, v)
         model, data, fr = self.robot.model, self._data, self._frames
-        pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-        H4 = fr.placements(data)
-        A6, V6 = fr.motions(data)
-        self._run(MODE_DRIFT, v, H4, _EMPTY2, _EMPTY2, A6, V6)
-        return self._work.gamma.copy()
+        with self._lock:
+            pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
+            H4 = fr.placements(data)
+            A6, V6 = fr.motions(data)
+            self._run(MODE_DRIFT, v, H4, _EMPTY2, _EMPTY2, A6, V6)
+            return self._work.gamma.copy()
 
 
 def check_state(robot: Robot, q: Any, v: Any | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -722,3 +722,24 @@ __all__ = [
     "os_problem",
     "suggest",
 ]
+
+
+class NotPicklable(ConstrainedControlError):
+    """An object that holds compiled kernels, Pinocchio work data and a run's state cannot be
+    pickled (nor copied): a copy would not be the same object in another process.
+
+    Attributes:
+        kind: The class refused (``"Experiment"``, ``"MnifController"`` ...).
+        instead: What to send instead, e.g. the spec path and the overrides.
+    """
+
+    def __init__(self, kind: str, instead: str) -> None:
+        self.kind = kind
+        self.instead = instead
+        super().__init__(
+            f"a {kind} cannot be pickled or copied (it holds compiled kernels, Pinocchio work "
+            f"data and the state of a run); {instead}"
+        )
+
+
+__all__ += ["NotPicklable"]

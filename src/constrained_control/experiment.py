@@ -8,8 +8,9 @@
 from __future__ import annotations
 
 import math
+import threading
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -27,7 +28,13 @@ from .control.sampling import (
     optimal_term_advice,
     walk_reference,
 )
-from .errors import ConstrainedControlError, InvalidGains, SpecError
+from .errors import (
+    ConstrainedControlError,
+    InvalidArgument,
+    InvalidGains,
+    NotPicklable,
+    SpecError,
+)
 from .outputs.budget import check_run_budget
 from .robot import robot_from_urdf_text
 from .scenario import Scenario, load_scenario
@@ -65,6 +72,12 @@ class Experiment:
         noise: Measurement noise (None when off).
         description: A JSON-friendly summary of the choices made.
         task: The task-space path plan (``[trajectory] space = "task"``), or None.
+
+    **Threads**: :meth:`run` holds the experiment's lock (and the simulation those of the plant
+    and the controller), so runs from several threads are serialized and each gets the serial
+    result; for parallel runs build one experiment per thread, or per process (a sweep).
+    **Pickling** is refused (:class:`~constrained_control.errors.NotPicklable`): send the spec's
+    path and the overrides, and call :func:`load_experiment` where the run happens.
     """
 
     scenario: Scenario
@@ -76,6 +89,16 @@ class Experiment:
     noise: MeasurementNoise | None
     description: dict[str, Any]
     task: TaskPlan | None = None
+    _lock: Any = field(default_factory=threading.RLock, init=False, repr=False, compare=False)
+
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        spec = self.description.get("spec")
+        where = f"the spec's path ({spec!r})" if spec else "the spec's path"
+        raise NotPicklable(
+            "Experiment",
+            f"pickle {where} and the overrides (controller, duration, seed) and call "
+            "load_experiment(path, **overrides) where it runs",
+        )
 
     def __repr__(self) -> str:
         st = self.settings
@@ -90,19 +113,20 @@ class Experiment:
         A task-space run's log gets the desired and actual tool points (``p_d``, ``p_tool``)
         and, with a tool axis, ``axis_error`` (:meth:`~constrained_control.task.TaskPlan.annotate`).
         """
-        result = simulate(
-            self.plant,
-            self.controller,
-            self.scenario.q0,
-            None,
-            self.settings,
-            self.noise,
-            progress=progress,
-            on_tick=on_tick,
-        )
-        if self.task is not None:
-            self.task.annotate(result.log)
-        return result
+        with self._lock:
+            result = simulate(
+                self.plant,
+                self.controller,
+                self.scenario.q0,
+                None,
+                self.settings,
+                self.noise,
+                progress=progress,
+                on_tick=on_tick,
+            )
+            if self.task is not None:
+                self.task.annotate(result.log)
+            return result
 
     def scene(self) -> Any:
         """The meshcat :class:`~constrained_control.viz.scene.TaskScene` of this task."""
@@ -382,8 +406,13 @@ def build_experiment(
             controller: a sweep checks the reference once, not once per run); None checks it.
 
     Raises:
+        InvalidArgument: An override of the wrong type or value (``duration = "1"``,
+            ``seed = 1.5``, an unknown controller ...).
         ConstrainedControlError: Bad gains, inconsistent plant parameters, bad settings.
     """
+    if not isinstance(scenario, Scenario):
+        raise InvalidArgument("scenario", "a Scenario (load_scenario(path))", scenario)
+    _check_overrides(controller, duration, seed, reference_condition)
     spec = _spec_of(scenario)
     where = str(scenario.path or "<dict>")
     robot = scenario.robot
@@ -595,6 +624,26 @@ def build_experiment(
     )
 
 
+def _check_overrides(controller: Any, duration: Any, seed: Any, reference_condition: Any) -> None:
+    """Refuse overrides of :func:`build_experiment` of the wrong type or value."""
+
+    def real(x: Any) -> bool:
+        return isinstance(x, int | float) and not isinstance(x, bool)
+
+    if controller is not None and controller not in CONTROLLER_KINDS:
+        raise InvalidArgument("controller", f"one of {', '.join(CONTROLLER_KINDS)}", controller)
+    if duration is not None and not (real(duration) and math.isfinite(duration) and duration > 0):
+        raise InvalidArgument("duration", "a finite number of seconds > 0", duration)
+    if seed is not None and not (isinstance(seed, int | np.integer) and not isinstance(seed, bool)):
+        raise InvalidArgument("seed", "a whole number (int)", seed)
+    if seed is not None and not 0 <= seed < 2**63:
+        raise InvalidArgument("seed", "a whole number from 0 to 2**63 - 1", seed)
+    if reference_condition is not None and not real(reference_condition):
+        raise InvalidArgument(
+            "reference_condition", "a number (check_reference's)", reference_condition
+        )
+
+
 def _sampled_layer(
     scenario: Scenario,
     reference: TaskReference,
@@ -685,8 +734,21 @@ def _add_context(exc: Exception, where: str, table: str) -> None:
         exc.args = (f"{where}: {table}: {msg}",)
 
 
+#: The overrides :func:`load_experiment` takes (those of :func:`build_experiment`).
+OVERRIDES = ("controller", "duration", "seed", "reference_condition")
+
+
 def load_experiment(path: str | Path, **overrides: Any) -> Experiment:
-    """:func:`load_scenario` then :func:`build_experiment`."""
+    """:func:`load_scenario` then :func:`build_experiment` (with its keyword overrides).
+
+    Raises:
+        InvalidArgument: An unknown override, or one of the wrong type (before the spec is
+            read).
+    """
+    for key in overrides:
+        if key not in OVERRIDES:
+            raise InvalidArgument(key, f"one of the overrides {', '.join(OVERRIDES)}", key)
+    _check_overrides(*(overrides.get(key) for key in OVERRIDES))
     return build_experiment(load_scenario(path), **overrides)
 
 
@@ -697,6 +759,7 @@ def default_out_dir(spec_path: str | Path) -> Path:
 
 __all__ = [
     "CONTROLLER_KINDS",
+    "OVERRIDES",
     "Experiment",
     "build_experiment",
     "build_gains",

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -53,12 +54,14 @@ from .constraint import (
 )
 from .errors import (
     InfeasibleConstraint,
+    InvalidArgument,
     InvalidPartition,
     KernelStatus,
     RankDeficientConstraint,
     SingularPartition,
     StateError,
     TooManyConstraints,
+    echo,
 )
 from .layout import allocate, take, take2
 from .linalg import cholesky, solve_lower, solve_lower_transposed
@@ -668,6 +671,12 @@ class ReducedDynamics:
     One :meth:`compute` call runs each Pinocchio algorithm once for the state and one
     compiled function for every reduced term, and returns a frozen :class:`ReducedTerms`.
 
+    **Threads**: the methods share the Data, the work arrays and the partition, so each
+    holds the object's lock (re-entrant) for the whole call: calls from several threads are
+    serialized and give the serial results (for parallel speed, one object per thread or
+    process). **Pickling** stores the inputs (robot, constraint, settings) and the partition;
+    unpickling builds a new object with its own Data and arrays.
+
     Args:
         robot: The robot.
         constraint: Its stacked constraint.
@@ -695,8 +704,11 @@ class ReducedDynamics:
     ) -> None:
         from . import compiled
 
+        if not isinstance(constraint, ConstraintSet):
+            raise InvalidArgument("constraint", "a ConstraintSet", constraint)
         if constraint.robot is not robot:
             raise StateError("the constraint was built for another Robot object")
+        self._lock = threading.RLock()
         self.robot = robot
         self.constraint = constraint
         self.force_coordinates = force_coordinates
@@ -740,6 +752,29 @@ class ReducedDynamics:
                 tuple(idx), tuple(i for i in range(self.n) if i not in idx), names, fixed=True
             )
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the inputs and the partition (see the class's docstring)."""
+        args = (
+            self.robot,
+            self.constraint,
+            self.force_coordinates,
+            self.newton_tol,
+            self.newton_max_iter,
+            self.repartition_condition,
+        )
+        state = {
+            "partition": self._partition,
+            "repartitions": list(self.repartitions),
+            "last_search": self._last_search,
+        }
+        return (ReducedDynamics, args, state)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        with self._lock:
+            self.partition = state["partition"]
+            self.repartitions = list(state["repartitions"])
+            self._last_search = float(state["last_search"])
+
     def __repr__(self) -> str:
         part = self._partition
         where = f"force q1 = {part.force_names}" if part is not None else "partition not chosen"
@@ -756,33 +791,38 @@ class ReducedDynamics:
 
     @partition.setter
     def partition(self, part: Partition | None) -> None:
-        if part is not None:
-            if len(part.force) != self.m or len(part.names) != self.n:
-                raise InvalidPartition(
-                    list(part.force_names), self.m, f"a partition needs {self.m} force coordinates"
-                )
-            self._part_arrays.f_idx[:] = part.force
-            self._part_arrays.p_idx[:] = part.position
-        self._partition = part
+        if part is not None and not isinstance(part, Partition):
+            raise InvalidArgument("partition", "a Partition or None", part)
+        if part is not None and (len(part.force) != self.m or len(part.names) != self.n):
+            raise InvalidPartition(
+                list(part.force_names), self.m, f"a partition needs {self.m} force coordinates"
+            )
+        with self._lock:
+            if part is not None:
+                self._part_arrays.f_idx[:] = part.force
+                self._part_arrays.p_idx[:] = part.position
+            self._partition = part
 
     def ensure_partition(self, q: np.ndarray) -> Partition:
         """Return the partition, choosing it by QR of J(q) when none is set yet."""
-        if self._partition is None:
-            _, J = self.constraint.compute_jacobian(q)
-            self.partition = choose_partition(J, self.robot.joint_names_v)
-        assert self._partition is not None
-        return self._partition
+        with self._lock:
+            if self._partition is None:
+                _, J = self.constraint.compute_jacobian(q)
+                self.partition = choose_partition(J, self.robot.joint_names_v)
+            assert self._partition is not None
+            return self._partition
 
     def freeze_partition(self, q: np.ndarray) -> Partition:
         """Choose the partition at q if none is set, and fix it (no automatic re-partition).
 
         A controller tracking x2d(t) needs x2 to keep its meaning for the whole run.
         """
-        part = self.ensure_partition(q)
-        if not part.fixed:
-            part = dataclasses.replace(part, fixed=True)
-            self.partition = part
-        return part
+        with self._lock:
+            part = self.ensure_partition(q)
+            if not part.fixed:
+                part = dataclasses.replace(part, fixed=True)
+                self.partition = part
+            return part
 
     def _check_conditioning(self, q: np.ndarray, cond: float) -> bool:
         """React to the partition conditioning of the last kernel run.
@@ -857,29 +897,30 @@ class ReducedDynamics:
         Steps are halved while they do not reduce ‖Φ‖ (a damped Newton), so a start far
         from the manifold does not run away.
         """
-        q, _ = check_state(self.robot, q)
-        q = q.copy()
-        part = self.ensure_partition(q)
-        f = part.f_idx
-        res, status = self._newton_point(q)
-        it = 0
-        while res > self.newton_tol and it < self.newton_max_iter:
-            if status != KernelStatus.OK:
-                break
-            it += 1
-            step = self._rw.step.copy()
-            alpha = 1.0
-            while True:
-                trial = q.copy()
-                trial[f] -= alpha * step
-                res_t, status_t = self._newton_point(trial)
-                if res_t < res or alpha < 1e-4:
+        with self._lock:
+            q, _ = check_state(self.robot, q)
+            q = q.copy()
+            part = self.ensure_partition(q)
+            f = part.f_idx
+            res, status = self._newton_point(q)
+            it = 0
+            while res > self.newton_tol and it < self.newton_max_iter:
+                if status != KernelStatus.OK:
                     break
-                alpha *= 0.5
-            if not res_t < res:
-                break
-            q, res, status = trial, res_t, status_t
-        return NewtonReport(q, res, it, res <= self.newton_tol)
+                it += 1
+                step = self._rw.step.copy()
+                alpha = 1.0
+                while True:
+                    trial = q.copy()
+                    trial[f] -= alpha * step
+                    res_t, status_t = self._newton_point(trial)
+                    if res_t < res or alpha < 1e-4:
+                        break
+                    alpha *= 0.5
+                if not res_t < res:
+                    break
+                q, res, status = trial, res_t, status_t
+            return NewtonReport(q, res, it, res <= self.newton_tol)
 
     def _least_squares(self, q: np.ndarray) -> NewtonReport:
         """Levenberg–Marquardt on all joints: the smallest joint motion onto Φ = 0."""
@@ -919,45 +960,47 @@ class ReducedDynamics:
         Raises:
             InfeasibleConstraint: When no nearby solution is found; says the residual.
         """
-        q, _ = check_state(self.robot, q)
-        rep = self.solve_omega(q)
-        if rep.converged:
-            return rep.q
-        ls = self._least_squares(q)
-        if ls.residual < 1e-6:
-            if self._partition is not None and not self._partition.fixed:
-                self.partition = None  # choose afresh where we landed
-            polished = self.solve_omega(ls.q)
-            if polished.converged:
-                return polished.q
-            ls = polished
-        best = min(rep.residual, ls.residual)
-        raise InfeasibleConstraint(
-            best,
-            rep.iterations + ls.iterations,
-            f"cannot reach the constraint surface: Newton stopped at |Phi| = {best:.3g} m "
-            f"after {rep.iterations + ls.iterations} iterations; the surface may be out of "
-            "reach: move it closer or start nearer to it ([initial] q)",
-        )
+        with self._lock:
+            q, _ = check_state(self.robot, q)
+            rep = self.solve_omega(q)
+            if rep.converged:
+                return rep.q
+            ls = self._least_squares(q)
+            if ls.residual < 1e-6:
+                if self._partition is not None and not self._partition.fixed:
+                    self.partition = None  # choose afresh where we landed
+                polished = self.solve_omega(ls.q)
+                if polished.converged:
+                    return polished.q
+                ls = polished
+            best = min(rep.residual, ls.residual)
+            raise InfeasibleConstraint(
+                best,
+                rep.iterations + ls.iterations,
+                f"cannot reach the constraint surface: Newton stopped at |Phi| = {best:.3g} m "
+                f"after {rep.iterations + ls.iterations} iterations; the surface may be out of "
+                "reach: move it closer or start nearer to it ([initial] q)",
+            )
 
     def project_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Return the velocity tangent to the manifold that keeps v's position coordinates.
 
         v_t = T2 v[q2], so that J v_t = 0 and ẋ2 is unchanged.
         """
-        q, v = check_state(self.robot, q, v)
-        self.ensure_partition(q)
-        while True:
-            _, status = self._newton_point(q)  # J, J1⁻¹ and T2 at q
-            if not self._check_conditioning(q, float(self._rw.cond[0])):
-                break
-        if status != KernelStatus.OK:
-            self._fail(status)
-        part = self._partition
-        assert part is not None
-        T2 = self._rw.T2
-        out = T2 @ v.take(part.p_idx)
-        return np.asarray(out)
+        with self._lock:
+            q, v = check_state(self.robot, q, v)
+            self.ensure_partition(q)
+            while True:
+                _, status = self._newton_point(q)  # J, J1⁻¹ and T2 at q
+                if not self._check_conditioning(q, float(self._rw.cond[0])):
+                    break
+            if status != KernelStatus.OK:
+                self._fail(status)
+            part = self._partition
+            assert part is not None
+            T2 = self._rw.T2
+            out = T2 @ v.take(part.p_idx)
+            return np.asarray(out)
 
     # ------------------------------------------------------------------ dynamics
     def compute(
@@ -979,42 +1022,44 @@ class ReducedDynamics:
             StateError: q is off the manifold (naming ‖Φ(q)‖ and the fix), unless
                 ``off_manifold``.
         """
-        q, v = check_state(self.robot, q, v)
-        self.ensure_partition(q)
-        model, data, fr = self.robot.model, self.data, self._frames
-        pin.computeJointJacobiansTimeVariation(model, data, q, v)
-        H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
-        M = pin.crba(model, data, q)
-        C = pin.computeCoriolisMatrix(model, data, q, v)
-        G = pin.computeGeneralizedGravity(model, data, q)
-        pk = self._packed
-        kernel = self._reduced_entry
-        if kernel is None or kernel[0] is not self._kernels:
-            kernel = (self._kernels, self._kernels.reduced_terms)
-        while True:
-            status = kernel[1](q, v, H4, J6, dJ6, M, C, G, pk.ci, pk.cf, pk.w)
-            if status == KernelStatus.SINGULAR_POINT:
+        with self._lock:
+            q, v = check_state(self.robot, q, v)
+            self.ensure_partition(q)
+            model, data, fr = self.robot.model, self.data, self._frames
+            pin.computeJointJacobiansTimeVariation(model, data, q, v)
+            H4, J6, dJ6 = fr.placements(data), fr.jacobians(data), fr.jacobian_rates(data)
+            M = pin.crba(model, data, q)
+            C = pin.computeCoriolisMatrix(model, data, q, v)
+            G = pin.computeGeneralizedGravity(model, data, q)
+            pk = self._packed
+            kernel = self._reduced_entry
+            if kernel is None or kernel[0] is not self._kernels:
+                kernel = (self._kernels, self._kernels.reduced_terms)
+            while True:
+                status = kernel[1](q, v, H4, J6, dJ6, M, C, G, pk.ci, pk.cf, pk.w)
+                if status == KernelStatus.SINGULAR_POINT:
+                    self._fail(status)
+                if not self._check_conditioning(q, float(self._rw.cond[0])):
+                    break
+            if status != KernelStatus.OK:
                 self._fail(status)
-            if not self._check_conditioning(q, float(self._rw.cond[0])):
-                break
-        if status != KernelStatus.OK:
-            self._fail(status)
-        if self._reduced_entry is None or self._reduced_entry[0] is not self._kernels:
-            # compiled now: bind its entry point once (skips numba's per-call dispatch; looking
-            # the overload up costs more than the call, so never per call)
-            self._reduced_entry = (self._kernels, bind(self._kernels.reduced_terms))
-        if not off_manifold:
-            phi = self._cw.phi.tolist()  # (m,) floats: cheaper than numpy reductions this small
-            res = max(map(abs, phi), default=0.0)
-            if any(x != x for x in phi):
-                res = math.nan
-            if not res <= MANIFOLD_TOLERANCE:
-                raise StateError(
-                    f"q is off the constraint manifold: |Phi(q)| = {res:.3g} m > "
-                    f"{MANIFOLD_TOLERANCE:g} m; put it on first with ReducedDynamics.project(q) "
-                    "(or pass off_manifold=True to evaluate there anyway)"
-                )
-        return self._terms()
+            if self._reduced_entry is None or self._reduced_entry[0] is not self._kernels:
+                # compiled now: bind its entry point once (skips numba's per-call dispatch; looking
+                # the overload up costs more than the call, so never per call)
+                self._reduced_entry = (self._kernels, bind(self._kernels.reduced_terms))
+            if not off_manifold:
+                phi = self._cw.phi.tolist()  # (m,) floats: cheaper than numpy reductions this small
+                res = max(map(abs, phi), default=0.0)
+                if any(x != x for x in phi):
+                    res = math.nan
+                if not res <= MANIFOLD_TOLERANCE:
+                    raise StateError(
+                        f"q is off the constraint manifold: |Phi(q)| = {res:.3g} m > "
+                        f"{MANIFOLD_TOLERANCE:g} m; put it on first with "
+                        "ReducedDynamics.project(q) (or pass off_manifold=True to evaluate "
+                        "there anyway)"
+                    )
+            return self._terms()
 
     def _terms(self) -> ReducedTerms:
         part = self._partition
@@ -1051,11 +1096,17 @@ class ReducedDynamics:
             StateError: When q is off the manifold (unless ``off_manifold``), v is not tangent
                 to it (‖J v‖ too large) or τ is bad.
         """
-        tau_ = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+        try:
+            tau_ = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise StateError(
+                f"tau must be {self.n} finite numbers, got {type(tau).__name__} {echo(tau)}"
+            ) from exc
         if tau_.shape != (self.n,) or not np.all(np.isfinite(tau_)):
             raise StateError(f"tau must be {self.n} finite numbers, got {np.shape(tau)}")
-        self.compute(q, v, off_manifold=off_manifold)
-        return self._forward(tau_)
+        with self._lock:
+            self.compute(q, v, off_manifold=off_manifold)
+            return self._forward(tau_)
 
     def _forward(self, tau: np.ndarray) -> ForwardResult:
         cw = self._cw
@@ -1073,7 +1124,8 @@ class ReducedDynamics:
 
     def forward_from_terms(self, t: ReducedTerms, tau: np.ndarray) -> ForwardResult:
         """:meth:`forward` at the state of already computed terms."""
-        return self.forward(t.q, t.v, tau, off_manifold=True)
+        with self._lock:
+            return self.forward(t.q, t.v, tau, off_manifold=True)
 
 
 def singular_partition_error(cond: float, force_names: Sequence[str]) -> SingularPartition:

@@ -34,11 +34,19 @@ A step is Pinocchio calls and two compiled kernels between them
 (:mod:`constrained_control.fused`): ``controller_terms`` (reduced terms, reference, errors,
 motion law without τ22, Lyapunov value, v_d, the predicted Ω(x2d)) and ``controller_torque``
 (γ(q, v_d), the feed-forward, ρ, τ22, the force loop, τ).
+
+**Threads**: a controller's methods share its Data, its packed arrays and its state (the force
+integral, the Ω history), so each holds the controller's lock (re-entrant) for the whole call,
+and :func:`~constrained_control.simulation.simulate.simulate` holds it for the whole run: calls
+from several threads are serialized (a second thread's step waits for the run to end). A
+controller is not picklable (:class:`~constrained_control.errors.NotPicklable`): send the spec
+and build it where it runs.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -58,7 +66,7 @@ from ..constraint import (
     constraint_model,
     constraint_work,
 )
-from ..errors import KernelStatus, StateError
+from ..errors import KernelStatus, NotPicklable, StateError, echo
 from ..layout import allocate, take, take2
 from ..linalg import cholesky, solve_lower, solve_lower_transposed
 from ..reduced import (
@@ -649,7 +657,7 @@ class _FusedStep:
 
     Owns its Pinocchio Data (of the nominal model) and its packed arrays; the reduced model
     it is given provides the constraint's constants and the partition (frozen at
-    :meth:`reset`).
+    :meth:`reset`). Each method holds the controller's lock (the module's "Threads").
     """
 
     dynamics: ReducedDynamics
@@ -672,6 +680,9 @@ class _FusedStep:
         from .. import compiled
 
         dyn = self.dynamics
+        if not isinstance(dyn, ReducedDynamics):
+            raise StateError(f"dynamics must be a ReducedDynamics, got {type(dyn).__name__}")
+        self._lock = threading.RLock()
         self._law = law
         self._gains = gains
         self._force_gain = force_gain
@@ -755,19 +766,33 @@ class _FusedStep:
         self._ready = True
         self._compute = self._make_compute()
 
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        raise NotPicklable(
+            type(self).__name__,
+            "pickle the spec's path (and the overrides) and build the experiment where it runs "
+            "(load_experiment(path, ...))",
+        )
+
     def reset(self, q0: np.ndarray) -> None:
-        """Zero the controller's state (force integral, Ω history, chattering) and freeze the
-        partition chosen at q0."""
-        self.dynamics.freeze_partition(np.asarray(q0, dtype=float))
-        self._setup()
-        self.chattering_time = None
-        self._a.ctl.chattering_time[0] = -1.0
-        self._steps = 0
+        """Zero the controller's state (force integral, Ω history, chattering) for a run that
+        starts at ``q0``, and freeze the partition: the one chosen at ``q0`` when none is
+        chosen yet, else the one set (a frozen partition is kept).
+
+        Raises:
+            StateError: ``q0`` is not nq finite numbers.
+        """
+        q0, _ = check_state(self.dynamics.robot, q0)
+        with self._lock:
+            self.dynamics.freeze_partition(q0)
+            self._setup()
+            self.chattering_time = None
+            self._a.ctl.chattering_time[0] = -1.0
+            self._steps = 0
 
     def warm_up(self, q0: np.ndarray, v0: np.ndarray, lam: np.ndarray) -> None:
         """Run one step (compiling the kernels, or loading them from the cache), then reset:
         the controller's state is as after :meth:`reset`."""
-        with warnings.catch_warnings():
+        with self._lock, warnings.catch_warnings():
             warnings.simplefilter("ignore", ChatteringWarning)
             self.step(0.0, q0, v0, lam)
             if self._ready:  # once more, through the Newton iteration for Ω (tolerance 0)
@@ -781,26 +806,34 @@ class _FusedStep:
     @property
     def integral(self) -> np.ndarray:
         """∫(λd − λ) dt (m,) [N s], the force loop's state (a copy)."""
-        if not self._ready:
-            return np.zeros(self.dynamics.m)
-        return self._a.ctl.integral.copy()
+        with self._lock:
+            if not self._ready:
+                return np.zeros(self.dynamics.m)
+            return self._a.ctl.integral.copy()
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> ControlStep:
-        """Torques for the measured state (q, v) and multipliers λ at time t [s]."""
-        if not self._ready:  # step before reset: choose and freeze the partition here
-            self.reset(np.asarray(q, dtype=float))
-        self._compute(t, q, v, lam)
-        ctl = self._a.ctl
-        V, rho, width = self._outputs.tolist()
-        if self._robust is None:
-            rho, width = 0.0, math.nan
-        return ControlStep(ctl.tau.copy(), ctl.x2d.copy(), ctl.lam_d.copy(), V, rho, width)
+        """Torques for the measured state (q, v) and multipliers λ at time t [s].
+
+        Raises:
+            StateError: t is not a finite number, q or v not nq finite numbers, λ not m finite
+                numbers (one per constraint row).
+        """
+        with self._lock:
+            if not self._ready:  # step before reset: choose and freeze the partition here
+                self.reset(q)
+            self._compute(t, q, v, lam)
+            ctl = self._a.ctl
+            V, rho, width = self._outputs.tolist()
+            if self._robust is None:
+                rho, width = 0.0, math.nan
+            return ControlStep(ctl.tau.copy(), ctl.x2d.copy(), ctl.lam_d.copy(), V, rho, width)
 
     def compute_torque(self, t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> None:
         """The step without packaging its result (read it from :attr:`arrays`): for loops."""
-        if not self._ready:
-            self.reset(np.asarray(q, dtype=float))
-        self._compute(t, q, v, lam)
+        with self._lock:
+            if not self._ready:
+                self.reset(q)
+            self._compute(t, q, v, lam)
 
     def _make_compute(self) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], None]:
         """The step's Python part as a closure over everything it reads (local lookups only):
@@ -831,8 +864,11 @@ class _FusedStep:
         newton_needed = int(KernelStatus.NEWTON_NEEDED)
         chattering = ctl.chattering_time
         iterate = self._iterate_omega
+        m = self.dynamics.m
 
         def compute(t: float, q: np.ndarray, v: np.ndarray, lam: np.ndarray) -> None:
+            if not (type(t) is float and t - t == 0.0):  # NaN and inf give NaN
+                t = _finite_time(t)
             if not (
                 type(q) is ndarray
                 and type(v) is ndarray
@@ -845,7 +881,13 @@ class _FusedStep:
             ):
                 q, v = check_state(robot, q, v)
             if type(lam) is not ndarray or lam.dtype != f64 or lam.shape != mshape:
-                lam = np.ascontiguousarray(np.broadcast_to(np.asarray(lam, float), mshape))
+                lam = _measured_force(lam, m)
+            for x in lam.tolist():
+                if x - x != 0.0:  # NaN or infinite
+                    raise StateError(
+                        f"lam has NaN or infinite entries ({echo(lam.tolist())}); give the "
+                        "measured contact force, m finite numbers [N]"
+                    )
             jac_tv(model, data, q, v)
             if single:
                 H4 = place(model, data, fid).homogeneous
@@ -1076,6 +1118,28 @@ class ComputedTorqueController(_FusedStep):
                 raise InvalidGains(what, f"computed-torque {what} must be > 0, got {value}")
         _check_feedforward(self.force_feedforward)
         self._build(LAW_COMPUTED_TORQUE, None, 1.0, None, None, float(self.kp), float(self.kd))
+
+
+def _finite_time(t: Any) -> float:
+    """``t`` as a finite float, or StateError."""
+    try:
+        value = float(t)
+    except (TypeError, ValueError) as exc:
+        raise StateError(f"t must be a number of seconds, got {type(t).__name__}") from exc
+    if not math.isfinite(value):
+        raise StateError(f"t must be a finite number of seconds, got {value}")
+    return value
+
+
+def _measured_force(lam: Any, m: int) -> np.ndarray:
+    """λ as m float64 values (a scalar is broadcast), or StateError."""
+    try:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(lam, dtype=float), (m,)))
+    except (TypeError, ValueError) as exc:
+        raise StateError(
+            f"lam must be {m} numbers (one per constraint row) or one number, got "
+            f"{type(lam).__name__} {echo(lam)}"
+        ) from exc
 
 
 def _check_feedforward(value: str) -> None:

@@ -41,6 +41,7 @@ to that moment.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
@@ -59,7 +60,7 @@ from ..constraint import (
     constraint_model,
     constraint_work,
 )
-from ..errors import InvalidDisturbance, KernelStatus, StateError, echo
+from ..errors import InvalidDisturbance, KernelStatus, NotPicklable, StateError, echo
 from ..layout import allocate, take, take2
 from ..linalg import cholesky, solve_lower, solve_lower_transposed
 from ..reduced import ReducedDynamics
@@ -503,6 +504,12 @@ class TruthPlant:
     Owns its Pinocchio Data and its packed arrays; reads M, C q̇ + G, the joint Jacobians and
     the joint kinematics from the Data's arrays after ``computeAllTerms``.
 
+    **Threads**: its methods share the Data, the arrays and the state between calls (the last
+    evaluation, the contact record), so each holds the plant's lock (re-entrant) for the whole
+    call, and :func:`~constrained_control.simulation.simulate.simulate` holds it for the whole
+    run: calls from several threads are serialized. Not picklable
+    (:class:`~constrained_control.errors.NotPicklable`).
+
     Args:
         robot: The real (perturbed) robot.
         constraints: The same frame constraints as the controller's (rebuilt on ``robot``).
@@ -532,10 +539,18 @@ class TruthPlant:
             f"baumgarte = {self.baumgarte:g} rad/s)"
         )
 
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        raise NotPicklable(
+            "TruthPlant",
+            "pickle the spec's path (and the overrides) and build the experiment where it runs "
+            "(load_experiment(path, ...))",
+        )
+
     def __post_init__(self) -> None:
         from .. import compiled
         from ..robot import JointLimits, joint_limits
 
+        self._lock = threading.RLock()
         if not (math.isfinite(self.baumgarte) and self.baumgarte >= 0):
             raise InvalidDisturbance(f"baumgarte must be >= 0 rad/s, got {self.baumgarte}")
         if not (math.isfinite(self.contact_tolerance) and self.contact_tolerance >= 0):
@@ -640,7 +655,8 @@ class TruthPlant:
     def reset_contact(self) -> None:
         """Forget any recorded contact loss (the closed loop calls it before its first tick:
         the reading at rest with τ = 0, before any command, does not count)."""
-        self._a.pw.contact[:] = [-1.0, math.nan, math.nan]
+        with self._lock:
+            self._a.pw.contact[:] = [-1.0, math.nan, math.nan]
 
     def _joint_views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if len(self._joints) == 1:
@@ -674,15 +690,19 @@ class TruthPlant:
             tau: Commanded joint torques (nv,) [N m] (saturated at the effort limits).
         """
         q, v = check_state(self.robot, q, v)
-        tau = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+        try:
+            tau = np.ascontiguousarray(tau, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise StateError(f"tau must be {self._n} finite numbers, got {echo(tau)}") from exc
         if tau.shape != (self._n,) or not np.all(np.isfinite(tau)):
             raise StateError(f"tau must be {self._n} finite numbers")
-        self._stage(0, float(t), q, v, tau, 0.0)
-        self._q_eval, self._v_eval = q, v
-        pw = self._a.pw
-        return PlantEvaluation(
-            pw.qdd.copy(), pw.lam.copy(), self._a.cw.phi.copy(), float(pw.tangency[0])
-        )
+        with self._lock:
+            self._stage(0, float(t), q, v, tau, 0.0)
+            self._q_eval, self._v_eval = q, v
+            pw = self._a.pw
+            return PlantEvaluation(
+                pw.qdd.copy(), pw.lam.copy(), self._a.cw.phi.copy(), float(pw.tangency[0])
+            )
 
     def advance(
         self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float, substeps: int = 1
@@ -712,17 +732,19 @@ class TruthPlant:
             tau = np.ascontiguousarray(tau, dtype=float).reshape(-1)
             if tau.shape != shape:
                 raise StateError(f"tau must be {self._n} numbers")
-        return self._advance(float(t), q, v, tau, float(dt), int(substeps))
+        with self._lock:
+            return self._advance(float(t), q, v, tau, float(dt), int(substeps))
 
     def warm_up(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> None:
         """Run one short period from (q, v) (compiling the kernels, or loading them from the
         cache), then evaluate at (q, v) again: the plant is as after ``evaluate(0, q, v, tau)``."""
-        self.evaluate(0.0, q, v, tau)
-        q_eval, v_eval = self._q_eval, self._v_eval
-        assert q_eval is not None and v_eval is not None
-        self.advance(0.0, q_eval, v_eval, tau, 1e-6, 1)
-        self._advance = self._make_advance()  # now with the compiled entry points
-        self.evaluate(0.0, q, v, tau)
+        with self._lock:
+            self.evaluate(0.0, q, v, tau)
+            q_eval, v_eval = self._q_eval, self._v_eval
+            assert q_eval is not None and v_eval is not None
+            self.advance(0.0, q_eval, v_eval, tau, 1e-6, 1)
+            self._advance = self._make_advance()  # now with the compiled entry points
+            self.evaluate(0.0, q, v, tau)
 
     def _make_advance(self) -> Any:
         """``advance`` as a closure over everything it reads (local lookups only)."""
@@ -772,9 +794,10 @@ class TruthPlant:
 
     def project(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Put (q, v) back on the manifold and its tangent space (drift handling)."""
-        q = self.projector.project(q)
-        self._q_eval = None
-        return q, self.projector.project_velocity(q, v)
+        with self._lock:
+            q = self.projector.project(q)
+            self._q_eval = None
+            return q, self.projector.project_velocity(q, v)
 
     def describe(self) -> dict[str, Any]:
         """A JSON-friendly summary."""

@@ -18,6 +18,7 @@ is in :mod:`~constrained_control.simulation.outcome`.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -83,6 +84,13 @@ class SimulationSettings:
     force_tolerance: float = DEFAULT_FORCE_TOLERANCE
 
     def __post_init__(self) -> None:
+        numbers = ("duration", "rate", "max_position_error", "max_torque", "position_tolerance")
+        for name in (*numbers, "projection_tolerance", "force_tolerance", "substeps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                raise InvalidSimulation(
+                    f"[simulation] {name} must be a number, got {type(value).__name__}"
+                )
         checks = [
             (self.duration > 0 and math.isfinite(self.duration), "duration must be > 0 s"),
             (self.rate > 0 and math.isfinite(self.rate), "rate must be > 0 Hz"),
@@ -295,7 +303,29 @@ def simulate(
     Returns:
         The :class:`SimulationResult` (never raises for a failing run: it reports it), its
         status judged by :func:`~constrained_control.simulation.outcome.assess`.
+
+    The plant's and the controller's locks are held for the whole run (their "Threads"): a
+    run of them in another thread, or one of their methods called there, waits for it.
     """
+    with contextlib.ExitStack() as held:
+        for part in (plant, controller):  # always in this order: no two runs can deadlock
+            lock = getattr(part, "_lock", None)
+            if lock is not None:
+                held.enter_context(lock)
+        return _closed_loop(plant, controller, q0, v0, settings, noise, progress, on_tick)
+
+
+def _closed_loop(
+    plant: TruthPlant,
+    controller: Any,
+    q0: np.ndarray,
+    v0: np.ndarray | None,
+    settings: SimulationSettings | None,
+    noise: MeasurementNoise | None,
+    progress: Callable[[int, int], None] | None,
+    on_tick: Callable[[float, np.ndarray, np.ndarray, np.ndarray], None] | None,
+) -> SimulationResult:
+    """:func:`simulate`'s loop (with the plant's and the controller's locks held)."""
     settings = settings or SimulationSettings()
     nv = plant.robot.nv
     q, v = plant.project(np.asarray(q0, float), np.zeros(nv) if v0 is None else np.asarray(v0))
