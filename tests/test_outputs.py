@@ -20,7 +20,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from constrained_control.errors import DamagedRun, OutputError, OutputLocked, RunSizeError
+from constrained_control.errors import (
+    DamagedRun,
+    InvalidArgument,
+    OutputError,
+    OutputLocked,
+    RunSizeError,
+)
 from constrained_control.outputs import (
     RunDirectory,
     check_out_dir,
@@ -89,6 +95,32 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def write_record(folder: Path, metrics: dict[str, Any]) -> None:
+    """Write ``metrics.json`` as a writer that recomputes its own sha256 would (a careful
+    tamperer): the damage must then be found by what load_run checks of the content."""
+    out = {k: v for k, v in metrics.items() if k != "metrics_sha256"}
+    out["metrics_sha256"] = "0" * 64
+    text = json.dumps(out, indent=2) + "\n"
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    (folder / "metrics.json").write_text(text.replace("0" * 64, digest))
+
+
+def tamper_log(folder: Path, edit: Callable[[dict[str, Any], dict[str, Any]], None]) -> None:
+    """Rewrite log.npz through ``edit(arrays, meta)``, with a manifest and a record to match."""
+    with np.load(folder / "log.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    edit(arrays, meta)
+    if meta is not None:
+        arrays["meta"] = np.array(json.dumps(meta))
+    with open(folder / "log.npz", "wb") as f:
+        np.savez(f, **arrays)
+    m = json.loads((folder / "metrics.json").read_text())
+    data = (folder / "log.npz").read_bytes()
+    m["files"]["log.npz"] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    write_record(folder, m)
+
+
 def naive_view_consistent(folder: Path) -> bool:
     """What a reader of folder/metrics.json alone sees: no metrics.json, or every file its
     manifest lists present in the folder with the listed sha256."""
@@ -121,6 +153,66 @@ def test_write_run_then_load_run_round_trip(tmp_path: Path) -> None:
     assert run.meta["joint_names"] == JOINTS and run.meta["simulation_status"] == "ok"
     # nothing of the transaction is left behind but the lock
     assert {p.name for p in out.iterdir() if p.name.startswith(".")} == {LOCK_NAME}
+
+
+def test_figure_names_fit_the_file_system_in_bytes(tmp_path: Path) -> None:
+    """A joint name of 90 CJK characters (270 bytes, under the 200-character limit) made a
+    figure name over 255 bytes: the run was lost (exit 2, nothing written). Names are now cut
+    by bytes, whole characters kept."""
+    joint = "关节" * 45
+    out = tmp_path / "run"
+    metrics = write_run(
+        out,
+        fake_result(),
+        joint_names=[joint, "elbow"],
+        position_names=[joint],
+        figures=True,
+    )
+    names = [n for n in metrics["files"] if n.startswith("fig5_")]
+    assert len(names) == 1 and metrics["warnings"] == []
+    assert len(names[0].encode()) <= 255 and names[0].startswith("fig5_torque_关节")
+    assert load_run(out).status == "ok"
+    from constrained_control.outputs.plots import FIGURE_KIND_BYTES, figure_name
+
+    for kind in ("é" * 300, "关" * 80, "a" * 300, "x"):
+        name = figure_name(7, kind)
+        body = name[len("fig7_") : -len(".png")]
+        assert len(body.encode()) <= FIGURE_KIND_BYTES and body == kind[: len(body)]
+
+
+def test_names_with_dollars_are_drawn_literally_not_as_mathtext(tmp_path: Path) -> None:
+    """``$…$`` in the spec's name or a joint's was parsed as mathtext; one that does not parse
+    skipped every figure. Now all are drawn, with the dollars as written."""
+    out = tmp_path / "run"
+    metrics = write_run(
+        out,
+        fake_result(),
+        joint_names=["$\\frac{x$", "$e$"],
+        position_names=["$\\frac{x$"],
+        title="costs $5 and $\\sqrt{",
+        row_labels=["tip: $\\alpha"],
+        figures=True,
+    )
+    assert metrics["warnings"] == []
+    assert {n for n in metrics["files"] if n.startswith("fig")} == {
+        "fig2_trajectory.png",
+        "fig3_position_error.png",
+        "fig4_force_error.png",
+        "fig5_torque___frac_x_.png",
+        "fig6_torque__e_.png",
+    }
+    from constrained_control.outputs.plots import build_figures
+
+    figs = build_figures(fake_result().log, ["$e$", "b"], ["$e$"], title="$5", row_labels=["$x$"])
+    fig = figs["fig5_torque__e_.png"]
+    fig.canvas.draw()
+    (title,) = [ax.title for ax in fig.axes]
+    assert title.get_text() == "Torque applied to joint 1 (\\$e\\$) — \\$5"
+    # drawn as text, the dollars as written (not mathtext)
+    assert title._preprocess_math(title.get_text()) == (
+        "Torque applied to joint 1 ($e$) — $5",
+        False,
+    )
 
 
 def test_rerun_removes_stale_files_keeps_others(tmp_path: Path) -> None:
@@ -478,9 +570,141 @@ def test_load_run_log_that_does_not_load(good_run: Path) -> None:
     (good_run / "log.npz").write_bytes(bad)
     m = json.loads((good_run / "metrics.json").read_text())
     m["files"]["log.npz"] = {"bytes": len(bad), "sha256": hashlib.sha256(bad).hexdigest()}
-    (good_run / "metrics.json").write_text(json.dumps(m))
+    write_record(good_run, m)
     with pytest.raises(DamagedRun, match=r"log.npz does not load \(BadZipFile"):
         load_run(good_run)
+
+
+def test_the_manifest_covers_metrics_json(good_run: Path) -> None:
+    """metrics.json ends with its own sha256 (of its text with those digits zeroed); an edit of
+    the record itself (a status made ok, a metric improved) is refused."""
+    text = (good_run / "metrics.json").read_text()
+    m = json.loads(text)
+    digest = m["metrics_sha256"]
+    assert text.endswith(f'"metrics_sha256": "{digest}"\n}}\n')
+    assert hashlib.sha256(text.replace(digest, "0" * 64).encode()).hexdigest() == digest
+    assert load_run(good_run).metrics == m
+    for old, new in (('"status": "ok"', '"status": "diverged"'), ('"tag": "A"', '"tag": "B"')):
+        (good_run / "metrics.json").write_text(text.replace(old, new, 1))
+        with pytest.raises(DamagedRun, match="does not match its own sha256") as info:
+            load_run(good_run)
+        assert info.value.name == "metrics.json"
+    (good_run / "metrics.json").write_text(json.dumps({k: v for k, v in m.items()}))
+    with pytest.raises(DamagedRun, match="does not end with its own sha256"):
+        load_run(good_run)
+
+
+def test_load_run_refuses_every_flipped_byte_of_metrics_json(good_run: Path) -> None:
+    """A seeded fuzz: any one byte of metrics.json changed is DamagedRun, nothing else."""
+    data = (good_run / "metrics.json").read_bytes()
+    rng = np.random.default_rng(20261221)
+    for pos in rng.choice(len(data), size=60, replace=False):
+        damaged = bytearray(data)
+        damaged[pos] ^= 1 << int(rng.integers(8))
+        (good_run / "metrics.json").write_bytes(bytes(damaged))
+        with pytest.raises(DamagedRun):
+            load_run(good_run)
+    (good_run / "metrics.json").write_bytes(data)
+    assert load_run(good_run).status == "ok"
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (lambda m: "nested", "not valid JSON"),
+        (lambda m: m | {"run": "x"}, "no 'run' of the right type"),
+        (lambda m: m | {"run": {"spec": 12345}}, "run.spec that is not a file path"),
+        (lambda m: m | {"run": {"spec": ""}}, "run.spec that is not a file path"),
+        (lambda m: m | {"status": 5}, "no 'status' of the right type"),
+        (lambda m: m | {"reason": None}, "no 'reason' of the right type"),
+        (lambda m: m | {"warnings": "x"}, "no 'warnings' of the right type"),
+        (lambda m: m | {"warnings": [1]}, "warnings that are not text"),
+        (lambda m: m | {"format_version": 1}, "format_version 1, not 2"),
+        (lambda m: m | {"format_version": "2"}, "format_version ?, not 2"),
+        (lambda m: {k: v for k, v in m.items() if k != "status"}, "no 'status'"),
+        (lambda m: [m], "not valid JSON with a file manifest"),
+    ],
+    ids=[
+        "nested-100000", "run-str", "spec-int", "spec-empty", "status-int", "reason-null",
+        "warnings-str", "warnings-int", "old-format", "format-str", "no-status", "a-list",
+    ],
+)  # fmt: skip
+def test_load_run_refuses_a_damaged_record(good_run: Path, edit: Callable, words: str) -> None:
+    """Records whose own sha256 was recomputed (so only their content can tell)."""
+    m = json.loads((good_run / "metrics.json").read_text())
+    edited = edit(m)
+    if edited == "nested":  # 100,000 levels: too deep for json itself, so written as text
+        text = json.dumps(m)[:-1] + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}"
+        (good_run / "metrics.json").write_text(text)
+    elif isinstance(edited, dict):
+        write_record(good_run, edited)
+    else:
+        (good_run / "metrics.json").write_text(json.dumps(edited))
+    with pytest.raises(DamagedRun, match=re.escape(words)) as info:
+        load_run(good_run)
+    assert info.value.name == "metrics.json"
+
+
+def _set(key: str, value: Any) -> Callable[[dict, dict], None]:
+    def edit(arrays: dict, meta: dict) -> None:
+        arrays[key] = value(arrays[key]) if callable(value) else value
+
+    return edit
+
+
+def _meta(key: str, value: Any) -> Callable[[dict, dict], None]:
+    def edit(arrays: dict, meta: dict) -> None:
+        meta[key] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (_set("q", lambda q: np.hstack([q, q[:, :1]])), "array 'q' has shape (20, 3), not (20, 2)"),
+        (_set("tau", lambda a: a[:, :1]), "array 'tau' has shape (20, 1), not (20, 2)"),
+        (_set("x2", lambda a: np.hstack([a, a])), "array 'x2' has shape (20, 2), not (20, 1)"),
+        (_set("lam_d", lambda a: np.hstack([a, a])), "array 'lam_d' has shape (20, 2)"),
+        (_set("t", lambda t: t.astype(str)), "array 't' holds str"),
+        (_set("t", lambda t: t[::-1].copy()), "times t are not finite and increasing"),
+        (_set("t", lambda t: np.where(t > 0.005, np.nan, t)), "not finite and increasing"),
+        (_set("V", lambda v: v[:5]), "array 'V' has shape (5,), not (20,)"),
+        (_set("q", lambda q: q.astype(np.complex128)), "array 'q' holds complex128"),
+        (_set("q", lambda q: q.astype(np.int64)), "array 'q' holds int64"),
+        (_set("limit_effort", np.ones(3)), "array 'limit_effort' has shape (3,), not (2,)"),
+        (_meta("joint_names", "shoulder"), "no joint_names"),
+        (_meta("position_names", [1]), "no position_names"),
+    ],
+    ids=[
+        "q-width", "tau-width", "x2-width", "lam_d-width", "t-strings", "t-backwards", "t-nan",
+        "V-short", "q-complex", "q-int", "limits-width", "joints-str", "positions-int",
+    ],
+)  # fmt: skip
+def test_load_run_refuses_a_damaged_log(good_run: Path, edit: Callable, words: str) -> None:
+    """Logs rewritten with a manifest and a record to match: the arrays must still be the
+    float arrays of the run's joints, position coordinates and rows."""
+    tamper_log(good_run, edit)
+    with pytest.raises(DamagedRun, match=re.escape(words)) as info:
+        load_run(good_run)
+    assert info.value.name == "log.npz"
+
+
+def test_load_run_refuses_a_log_without_meta(good_run: Path) -> None:
+    def drop(arrays: dict, meta: dict) -> None:
+        meta.clear()
+
+    tamper_log(good_run, drop)
+    with pytest.raises(DamagedRun, match="no joint_names"):
+        load_run(good_run)
+
+
+@pytest.mark.parametrize("path", [None, 5, b"/tmp", ["run"]])
+def test_load_run_of_a_non_path_is_a_typed_error(path: Any) -> None:
+    with pytest.raises(InvalidArgument, match="argument 'path' must be a folder path"):
+        load_run(path)
+    with pytest.raises(InvalidArgument):
+        check_out_dir(path)
 
 
 def test_load_run_not_a_folder(tmp_path: Path) -> None:
@@ -514,6 +738,36 @@ def test_check_out_dir_refusals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
     free = shutil.disk_usage(tmp_path).free
     with pytest.raises(OutputError, match=r"needs about .* MB and its file system has"):
         check_out_dir(tmp_path / "new", needed_bytes=free * 2)
+
+
+def test_check_out_dir_refuses_a_folder_under_a_symbolic_link(tmp_path: Path) -> None:
+    """``--out a_symlink/sub`` wrote through the link; now it is refused like DIR itself being
+    one, naming the link and the real path, and nothing is created at its target."""
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    for out in (tmp_path / "link" / "sub", tmp_path / "link" / "a" / "b"):
+        with pytest.raises(OutputError, match="lies under a symbolic link") as info:
+            check_out_dir(out)
+        assert str(tmp_path / "link") in str(info.value)
+        assert str(tmp_path / "real" / "sub") in str(info.value) or "a/b" in str(info.value)
+        with pytest.raises(OutputError, match="lies under a symbolic link"):
+            write_fake(out, "A")
+    assert list((tmp_path / "real").iterdir()) == []
+
+
+def test_abandon_removes_only_a_folder_holding_nothing_but_the_lock(tmp_path: Path) -> None:
+    rd = RunDirectory.open(tmp_path / "new")
+    rd.abandon()
+    assert not (tmp_path / "new").exists()
+    write_fake(tmp_path / "kept", "A")
+    rd = RunDirectory.open(tmp_path / "kept")
+    rd.abandon()
+    assert load_run(tmp_path / "kept").metrics["run"]["tag"] == "A"
+    with (
+        RunDirectory.open(tmp_path / "kept") as rd,
+        pytest.raises(OutputError, match=r"needs about .* MB and its file system has"),
+    ):
+        rd.check_space(shutil.disk_usage(tmp_path).free * 2)
 
 
 def test_check_out_dir_read_only() -> None:
@@ -561,6 +815,21 @@ def test_budget_counts() -> None:
     assert b.log_bytes == 10_000 * 16 * 8
     assert b.disk_bytes > b.log_bytes
     assert check_run_budget(1.0, 100.0, integrator="scipy", nv=6, p=5, m=1).rk_stages is None
+
+
+def test_disk_budget_is_sized_from_the_real_outputs() -> None:
+    """The pre-flight asked 18.6 MB for the paper's 10 s run (a fixed 16 MiB for the replay),
+    which writes 2.4 MB here. With the meshes' and plant.urdf's sizes known it is an upper
+    bound of the same order: the raw log, meshcat's script, the meshes in base64, the frames."""
+    from constrained_control.outputs.budget import replay_script_bytes
+
+    paper = check_run_budget(10.0, 1000.0, nv=2, p=1, m=1, mesh_bytes=0, urdf_bytes=2404)
+    written = 2_370_000  # measured: log.npz 0.74 MB, replay.html 1.45 MB, the figures 0.16 MB
+    assert 1.5e6 < paper.disk_bytes < 4e6 and paper.disk_bytes > written
+    assert check_run_budget(10.0, 1000.0, nv=2, p=1, m=1).disk_bytes > 18e6  # meshes unknown
+    assert replay_script_bytes() > 500_000  # meshcat's main.min.js, found without importing
+    ur5 = check_run_budget(3.0, 1000.0, nv=6, p=5, m=1, mesh_bytes=6_661_207)
+    assert 10_345_035 + 693_384 < ur5.disk_bytes < 2 * (10_345_035 + 693_384)  # measured
 
 
 def test_log_columns_match_a_real_log() -> None:

@@ -24,13 +24,27 @@ MIN_TICKS = 2
 #: ``replay.html`` holds at most this many frames (longer runs are shown at a lower frame
 #: rate): 10 min at 30 frames per simulated second.
 MAX_REPLAY_FRAMES = 18_000
-#: Disk space estimated for ``replay.html``: meshes and meshcat's JavaScript, then per frame.
+#: Disk space estimated for ``replay.html`` when its meshes are not known: meshes and meshcat's
+#: JavaScript, then per frame.
 REPLAY_FIXED_BYTES = 16 * 2**20
 REPLAY_FRAME_BYTES = 4096
-#: Disk space estimated for each figure (PNG at 110 dpi: 20–40 kB measured).
+#: With the meshes known (``mesh_bytes``): the replay embeds them in base64 (×4/3, measured
+#: ×1.39 with msgpack on the UR5's 6.7 MB), meshcat's JavaScript, the overlay, and per frame
+#: per moving object (measured 1.9 kB a frame for the two-link arm, 2.4 kB for the UR5).
+REPLAY_MESH_FACTOR = 1.5
+REPLAY_PAGE_BYTES = 64 * 2**10
+REPLAY_OBJECT_FRAME_BYTES = 512
+#: meshcat's JavaScript when its file cannot be found (0.85 MB in meshcat 0.3.2).
+REPLAY_SCRIPT_BYTES = 2**20
+#: Disk space estimated for each figure (PNG at 110 dpi: 20–50 kB measured).
 FIGURE_BYTES = 128 * 2**10
+MEASURED_FIGURE_BYTES = 64 * 2**10
 #: metrics.json, plant.urdf and the lock: a margin.
 OTHER_BYTES = 2**20
+#: The same with plant.urdf's size known (``urdf_bytes``).
+RECORD_BYTES = 256 * 2**10
+#: Log columns a task-space run adds (p_d, p_tool, axis_error).
+TASK_COLUMNS = 7
 
 
 class RunBudget(NamedTuple):
@@ -76,6 +90,9 @@ def check_run_budget(
     nv: int,
     p: int,
     m: int,
+    mesh_bytes: int | None = None,
+    urdf_bytes: int | None = None,
+    task: bool = False,
 ) -> RunBudget:
     """Check a run's size before it starts; return it.
 
@@ -85,6 +102,11 @@ def check_run_budget(
         substeps: RK4 steps per control period.
         integrator: ``"rk4"`` (fixed step, counted) or ``"scipy"`` (adaptive, not counted).
         nv: Joints; ``p`` position coordinates; ``m`` constraint rows.
+        mesh_bytes: The bytes of the robot's visual meshes (the replay embeds them), when
+            known: then :attr:`RunBudget.disk_bytes` is sized from the run's real outputs
+            (meshcat's script, the meshes, the frames, the figures); else from fixed margins.
+        urdf_bytes: The bytes of ``plant.urdf``, when known.
+        task: A task-space run (its log has the tool paths).
 
     Raises:
         RunSizeError: A duration or rate that is not a finite positive number, fewer than
@@ -133,15 +155,46 @@ def check_run_budget(
                 f"substeps, or {fix}",
             )
         stages = ticks * substeps * 4
-    frames = min(duration * 30.0, MAX_REPLAY_FRAMES) + 2
-    disk = (
-        ticks * cols * 8
-        + REPLAY_FIXED_BYTES
-        + int(frames) * REPLAY_FRAME_BYTES
-        + (3 + nv) * FIGURE_BYTES
-        + OTHER_BYTES
-    )
+    frames = int(min(duration * 30.0, MAX_REPLAY_FRAMES) + 2)
+    figures = 3 + nv + (1 if task else 0)
+    if mesh_bytes is None:
+        disk = (
+            ticks * cols * 8
+            + REPLAY_FIXED_BYTES
+            + frames * REPLAY_FRAME_BYTES
+            + figures * FIGURE_BYTES
+            + OTHER_BYTES
+        )
+    else:
+        replay = (
+            replay_script_bytes()
+            + REPLAY_PAGE_BYTES
+            + int(REPLAY_MESH_FACTOR * mesh_bytes)
+            + frames * (nv + 4) * REPLAY_OBJECT_FRAME_BYTES
+        )
+        log = ticks * (cols + (TASK_COLUMNS if task else 0)) * 8  # at most, before compression
+        disk = log + replay + figures * MEASURED_FIGURE_BYTES + RECORD_BYTES + (urdf_bytes or 0)
     return RunBudget(ticks, stages, cols, ticks * cols * 8, disk)
+
+
+def replay_script_bytes() -> int:
+    """The size of meshcat's JavaScript, which every ``replay.html`` inlines (found without
+    importing meshcat); :data:`REPLAY_SCRIPT_BYTES` when it cannot be found."""
+    import importlib.util
+    import os
+
+    try:
+        spec = importlib.util.find_spec("meshcat")
+        roots = list(spec.submodule_search_locations or []) if spec is not None else []
+    except (ImportError, ValueError):
+        roots = []
+    for root in roots:
+        path = os.path.join(root, "viewer", "dist", "main.min.js")
+        try:
+            return os.path.getsize(path)
+        except OSError:
+            continue
+    return REPLAY_SCRIPT_BYTES
 
 
 __all__ = [

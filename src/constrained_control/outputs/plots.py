@@ -114,11 +114,25 @@ def robust_limits(t: np.ndarray, y: np.ndarray, fraction: float = TRANSIENT_FRAC
     return Limits(low, high, t_end, True, float(y[k, c]), float(t[k]))
 
 
+#: Most UTF-8 bytes of the ``<kind>`` part of a figure's file name (the file system's limit
+#: is 255 bytes per name; a joint name of 200 CJK characters is 600).
+FIGURE_KIND_BYTES = 100
+
+
 def figure_name(k: int, kind: str) -> str:
-    """``fig<k>_<kind>.png`` with ``kind`` reduced to letters, digits, ``_ . -`` (at most 100):
-    a joint name from a URDF can hold any character, a file name cannot."""
-    safe = re.sub(r"[^\w.-]", "_", kind)[:100] or "_"
-    return f"fig{k}_{safe}.png"
+    """``fig<k>_<kind>.png`` with ``kind`` reduced to letters, digits, ``_ . -`` and cut to at
+    most :data:`FIGURE_KIND_BYTES` bytes of UTF-8 (whole characters): a joint name from a URDF
+    can hold any character, a file name cannot, and its length limit is in bytes."""
+    safe = re.sub(r"[^\w.-]", "_", kind)[:FIGURE_KIND_BYTES]
+    while len(safe.encode("utf-8")) > FIGURE_KIND_BYTES:
+        safe = safe[:-1]
+    return f"fig{k}_{safe or '_'}.png"
+
+
+def plain(text: str) -> str:
+    """``text`` as matplotlib draws it literally: ``$`` escaped (a name such as ``$x$``
+    would be read as mathtext, and one that does not parse fails the whole figure)."""
+    return str(text).replace("$", r"\$")
 
 
 def _plottable(x: Any) -> np.ndarray:
@@ -210,13 +224,14 @@ def figure_builders(
             constraint row.
     """
     t = _plottable(log["t"])
-    suffix = f" — {title}" if title else ""
+    suffix = f" — {plain(title)}" if title else ""
+    position_names = [plain(n) for n in position_names]
     x2, x2d = _plottable(log["x2"]), _plottable(log["x2d"])
     err = _plottable(np.asarray(log["lam"]) - np.asarray(log["lam_d"]))
     tau = _plottable(log["tau"])
     style = "-" if t.size > 2 else ".-"  # a run of one or two ticks still shows its points
     m = err.shape[1]
-    labels = [f"row {i}" for i in range(m)] if row_labels is None else list(row_labels)
+    labels = [f"row {i}" for i in range(m)] if row_labels is None else list(map(plain, row_labels))
     if len(labels) != m:
         raise ConstrainedControlError(
             f"row_labels has {len(labels)} labels for {m} constraint rows; give one per row "
@@ -297,7 +312,7 @@ def figure_builders(
                     )
                 ax.set_ylim(lim.low, lim.high)
             marked = mark(ax)
-            heading = f"Torque applied to joint {j + 1} ({name})" + suffix
+            heading = f"Torque applied to joint {j + 1} ({plain(name)})" + suffix
             _finish(ax, f"tau_{j + 1} [N m]", heading, lim.clipped or saturated or marked)
             return fig
 
@@ -364,7 +379,7 @@ def task_path_figure(
 ) -> Figure:
     """The desired (dashed black) and actual (solid) tool paths in the view plane of
     :func:`path_view` [mm], and |p_tool − p_d| against time [mm] (with a contact loss marked)."""
-    suffix = f" — {title}" if title else ""
+    suffix = f" — {plain(title)}" if title else ""
     t = _plottable(log["t"])
     pd = _plottable(np.asarray(log["p_d"]).reshape(-1, 3))
     pa = _plottable(np.asarray(log["p_tool"]).reshape(-1, 3))
@@ -386,7 +401,9 @@ def task_path_figure(
     err = 1e3 * np.linalg.norm(pa - pd, axis=1)
     right.plot(t, err, "-" if t.size > 2 else ".-", color="C3")
     m = np.asarray(log["lam"]).reshape(t.size, -1).shape[1] if "lam" in log else 0
-    labels = list(row_labels) if row_labels is not None else [f"row {i}" for i in range(m)]
+    labels = (
+        list(map(plain, row_labels)) if row_labels is not None else [f"row {i}" for i in range(m)]
+    )
     marked = _event_marker(log, labels)(right)
     _finish(right, "|p_tool - p_d| [mm]", "Distance from the desired point", marked)
     fig.text(
@@ -483,6 +500,7 @@ def write_figures(
 
 __all__ = [
     "DESIRED_STYLE",
+    "FIGURE_KIND_BYTES",
     "MARGIN",
     "TRANSIENT_FRACTION",
     "Limits",
@@ -492,6 +510,7 @@ __all__ = [
     "figure_name",
     "figure_writers",
     "path_view",
+    "plain",
     "robust_limits",
     "task_path_figure",
     "write_figures",

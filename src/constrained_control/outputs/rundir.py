@@ -3,13 +3,16 @@
 The contract (README "Simulating"):
 
 - :func:`check_out_dir` refuses, before anything is simulated, a folder that is a file or a
-  symbolic link, is not writable, has a name the file system refuses, or lacks the space.
+  symbolic link (or lies under one), is not writable, has a name the file system refuses, or
+  lacks the space.
 - :class:`RunDirectory` holds ``DIR/.lock`` (``fcntl.flock``, released by the kernel when the
   holder dies, so a killed run never blocks the next) for the whole run: a second run into
   the same folder is refused, naming the holder's pid.
 - :class:`Staging` builds the new run's files in ``DIR/.staging-<pid>-<random>/``, each
-  fsynced, then ``metrics.json`` — with the true status and a manifest of every file (bytes and
-  sha256) — and renames the folder to ``DIR/.pending`` (the commit point). The switch-over
+  fsynced, then ``metrics.json`` — with the true status, a manifest of every file (bytes and
+  sha256) and, last, ``metrics_sha256``, the sha256 of ``metrics.json`` itself (its text with
+  those 64 hex digits as zeros) — and renames the folder to ``DIR/.pending`` (the commit
+  point). The switch-over
   (:func:`finish_switch_over`) then removes the old ``metrics.json``, moves the new files in,
   removes the old run's other files, and moves the new ``metrics.json`` in last. Whoever
   takes the lock next (a writer or :func:`load_run`) finishes a switch-over that a kill cut
@@ -17,7 +20,10 @@ The contract (README "Simulating"):
 
 So whenever ``DIR/metrics.json`` exists, every file its manifest lists is in ``DIR`` and
 matches it; and at every moment — whatever is killed when — :func:`load_run` reads either
-the previous complete run or the new complete run, never a mix.
+the previous complete run or the new complete run, never a mix. :func:`load_run` refuses
+(:class:`~constrained_control.errors.DamagedRun`) any damage: a ``metrics.json`` that does not
+match its own sha256, is not a run's record (types, nesting) or lists files that do not match,
+and a log whose arrays are not the float arrays of the run's joints and rows.
 """
 
 from __future__ import annotations
@@ -42,15 +48,22 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DamagedRun, OutputError, OutputLocked
+from ..errors import DamagedRun, InvalidArgument, OutputError, OutputLocked
 
 LOCK_NAME = ".lock"
 STAGING_PREFIX = ".staging-"
 PENDING_NAME = ".pending"
 METRICS_NAME = "metrics.json"
 LOG_NAME = "log.npz"
-#: The version of the folder layout, written into ``metrics.json`` as ``format_version``.
-FORMAT_VERSION = 1
+#: The version of the folder layout, written into ``metrics.json`` as ``format_version``
+#: (2: ``metrics.json`` carries its own sha256, ``metrics_sha256``).
+FORMAT_VERSION = 2
+#: The key of ``metrics.json``'s own sha256 (its last key).
+SELF_DIGEST = "metrics_sha256"
+#: The end of a ``metrics.json``: its own sha256, the last key (indent 2).
+_SELF_DIGEST_END = re.compile(rb',\n  "metrics_sha256": "([0-9a-f]{64})"\n\}\n\Z')
+#: Most bytes of a ``metrics.json`` read back.
+_METRICS_MAX_BYTES = 64 * 2**20
 #: The names a run writes; only files with these names are ever replaced or removed.
 RUN_FILE = re.compile(
     r"(metrics\.json|log\.npz|plant\.urdf|replay\.html|fig\d+_[\w.-]{1,120}\.png"
@@ -58,6 +71,18 @@ RUN_FILE = re.compile(
 )
 #: The log arrays every run has.
 LOG_KEYS = ("t", "q", "v", "tau", "x2", "x2d", "lam", "lam_d", "phi", "V", "rho", "width", "drift")
+#: The width of each log array (a row per tick): ``"nv"`` joints, ``"p"`` position coordinates,
+#: ``"m"`` constraint rows, a number, or None for a scalar per tick.
+_LOG_WIDTHS: dict[str, str | int | None] = {
+    "t": None, "q": "nv", "v": "nv", "tau": "nv", "x2": "p", "x2d": "p", "lam": "m",
+    "lam_d": "m", "phi": "m", "V": None, "rho": None, "width": None, "drift": None,
+    "p_d": 3, "p_tool": 3, "axis_error": None,
+}  # fmt: skip
+#: The log's constants (not a row per tick) and their shapes.
+_LOG_CONSTANTS: dict[str, str | int] = {
+    "limit_lower": "nv", "limit_upper": "nv", "limit_velocity": "nv", "limit_effort": "nv",
+    "contact_lost": 3,
+}  # fmt: skip
 #: The longest path a run adds under its folder: ``/.staging-<pid>-<8>/`` and a file name.
 _INNER = 32 + 128
 #: How long a writer or a reader waits for a lock held only briefly (by a reader) [s].
@@ -103,7 +128,7 @@ def check_out_dir(path: str | Path, needed_bytes: int = 0) -> Path:
             created), has a component longer than the file system's name limit or is too long
             as a whole, or its file system has less than ``needed_bytes`` free.
     """
-    text = os.fspath(path)
+    text = _path_text(path, "path")
     if not text or "\x00" in text:
         raise OutputError(text, "is not a valid folder name; give another --out")
     p = Path(os.path.abspath(text))
@@ -127,6 +152,13 @@ def check_out_dir(path: str | Path, needed_bytes: int = 0) -> Path:
             f"the path is {len(encoded)} bytes; with the run's files inside it would pass the "
             f"file system's limit of {path_max}: give a shorter --out",
         )
+    for up in reversed(p.parents):  # a link above DIR would take the run elsewhere too
+        if up != up.parent and os.path.islink(up):
+            raise OutputError(
+                text,
+                f"lies under a symbolic link, {_short_path(up)}; give the real path "
+                f"{_short_path(Path(os.path.realpath(p)))}, or another --out",
+            )
     if os.path.lexists(p):
         st = os.lstat(p)
         if stat.S_ISLNK(st.st_mode):
@@ -155,6 +187,20 @@ def check_out_dir(path: str | Path, needed_bytes: int = 0) -> Path:
                 f"{free / 1e6:.3g} MB free; free some space, shorten the run or give another --out",
             )
     return p
+
+
+def _path_text(path: Any, argument: str) -> str:
+    """``path`` (str or os.PathLike of str) as a str, or InvalidArgument."""
+    if isinstance(path, str | os.PathLike):
+        text = os.fspath(path)
+        if isinstance(text, str):
+            return text
+    raise InvalidArgument(argument, "a folder path (str or pathlib.Path)", path)
+
+
+def _short_path(path: Path) -> str:
+    text = str(path)
+    return text if len(text) <= 200 else f"{text[:60]}…{text[-120:]}"
 
 
 def _read_pid(fd: int) -> int | None:
@@ -263,6 +309,31 @@ class RunDirectory:
             raise OutputError(str(self.path), "the folder was closed")
         return Staging(self)
 
+    def check_space(self, needed_bytes: int) -> None:
+        """Refuse a run that needs more disk space than the folder's file system has free.
+
+        Raises:
+            OutputError: Naming both numbers and the fixes.
+        """
+        free = shutil.disk_usage(self.path).free
+        if free < needed_bytes:
+            raise OutputError(
+                str(self.path),
+                f"the run needs about {needed_bytes / 1e6:.3g} MB and its file system has "
+                f"{free / 1e6:.3g} MB free; free some space, shorten the run or give another --out",
+            )
+
+    def abandon(self) -> None:
+        """Remove the folder when it holds nothing but the lock (a folder this process created
+        for a run that was then refused), and release the lock."""
+        try:
+            with contextlib.suppress(OSError):
+                if self._fd is not None and [e.name for e in os.scandir(self.path)] == [LOCK_NAME]:
+                    os.unlink(self.path / LOCK_NAME)
+                    os.rmdir(self.path)
+        finally:
+            self.close()
+
     def close(self) -> None:
         """Release the lock."""
         if self._fd is not None:
@@ -350,9 +421,15 @@ class Staging:
             The metrics as written.
         """
         out = dict(metrics)
+        out.pop(SELF_DIGEST, None)
         out["format_version"] = FORMAT_VERSION
         out["files"] = {name: self.files[name] for name in sorted(self.files)}
+        out[SELF_DIGEST] = "0" * 64  # last: the sha256 of the text with these zeros
         text = json.dumps(out, indent=2, allow_nan=False) + "\n"
+        digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        cut = text.rindex("0" * 64)
+        text = text[:cut] + digest + text[cut + 64 :]
+        out[SELF_DIGEST] = digest
         fd = os.open(
             self.dir / METRICS_NAME, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644
         )
@@ -386,6 +463,12 @@ class Staging:
 def _read_manifest(path: Path) -> dict[str, Any] | None:
     """The metrics at ``path`` if they are a valid run record (regular file, JSON, manifest
     of run file names including the log), else None."""
+    found = _read_record(path)
+    return None if found is None else found[0]
+
+
+def _read_record(path: Path) -> tuple[dict[str, Any], bytes] | None:
+    """:func:`_read_manifest`'s metrics and the file's bytes, or None."""
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
     except OSError:
@@ -394,15 +477,56 @@ def _read_manifest(path: Path) -> dict[str, Any] | None:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             return None
         with os.fdopen(os.dup(fd), "rb") as f:
-            data = f.read(64 * 2**20)
+            data = f.read(_METRICS_MAX_BYTES)
     finally:
         os.close(fd)
     try:
-        metrics = json.loads(data)
-    except ValueError:
+        metrics = json.loads(data, parse_constant=_no_constant)
+    except (ValueError, RecursionError):  # not JSON, NaN, or nested past the parser's depth
         return None
     if not isinstance(metrics, dict) or not _valid_manifest(metrics.get("files")):
         return None
+    return metrics, data
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
+def _check_record(path: Path, metrics: dict[str, Any], data: bytes) -> dict[str, Any]:
+    """A run's record (``metrics.json`` as read by :func:`_read_record`, and its bytes) after
+    checking its own sha256 and the types of what readers use; DamagedRun otherwise."""
+
+    def bad(problem: str) -> DamagedRun:
+        return DamagedRun(str(path), f"{METRICS_NAME} {problem}; rerun simulate", METRICS_NAME)
+
+    version = metrics.get("format_version")
+    if version != FORMAT_VERSION:
+        shown = version if isinstance(version, int) and not isinstance(version, bool) else "?"
+        raise bad(
+            f"has format_version {shown}, not {FORMAT_VERSION} (written by another version of "
+            "constrained-control, or altered)"
+        )
+    end = _SELF_DIGEST_END.search(data)
+    if end is None or metrics.get(SELF_DIGEST) != end.group(1).decode():
+        raise bad(f"does not end with its own sha256 ({SELF_DIGEST}): altered or damaged")
+    zeroed = data[: end.start(1)] + b"0" * 64 + data[end.end(1) :]
+    if hashlib.sha256(zeroed).hexdigest() != end.group(1).decode():
+        raise bad(f"does not match its own sha256 ({SELF_DIGEST}): altered or damaged")
+    kinds: dict[str, type | tuple[type, ...]] = {
+        "status": str,
+        "reason": str,
+        "warnings": list,
+        "run": dict,
+    }
+    for key, kind in kinds.items():
+        if not isinstance(metrics.get(key), kind):
+            raise bad(f"has no {key!r} of the right type")
+    if not all(isinstance(w, str) for w in metrics["warnings"]):
+        raise bad("has warnings that are not text")
+    spec = metrics["run"].get("spec")
+    if spec is not None and not (isinstance(spec, str) and spec and "\x00" not in spec):
+        raise bad("has a run.spec that is not a file path")
     return metrics
 
 
@@ -594,16 +718,49 @@ def _load_log(path: Path, data: bytes) -> tuple[dict[str, np.ndarray], dict[str,
     missing = [k for k in LOG_KEYS if k not in log]
     if missing:
         raise bad(f"no arrays {', '.join(missing)}")
-    n = log["t"].shape[0] if log["t"].ndim == 1 else -1
-    ragged = [k for k in LOG_KEYS if log[k].ndim < 1 or log[k].shape[0] != n]
-    if ragged:
-        raise bad(f"arrays {', '.join(ragged)} do not have one row per tick")
-    meta: dict[str, Any] = {}
-    if "meta" in log:
-        try:
-            meta = json.loads(str(log.pop("meta")))
-        except ValueError as exc:
-            raise bad(f"its meta is not JSON: {exc}") from exc
+    if "meta" not in log:
+        raise bad("no meta (the joint and position names)")
+    raw = log.pop("meta")
+    if raw.dtype.kind != "U" or raw.shape != ():
+        raise bad("its meta is not text")
+    try:
+        meta = json.loads(str(raw), parse_constant=_no_constant)
+    except (ValueError, RecursionError) as exc:
+        raise bad(f"its meta is not JSON: {type(exc).__name__}") from exc
+    if not isinstance(meta, dict):
+        raise bad("its meta is not a JSON object")
+    sizes: dict[str, int] = {}
+    for key, size in (("joint_names", "nv"), ("position_names", "p")):
+        names = meta.get(key)
+        if not (isinstance(names, list) and all(isinstance(x, str) for x in names)):
+            raise bad(f"its meta has no {key} (a list of names)")
+        sizes[size] = len(names)
+    for key, value in log.items():
+        if value.dtype.kind != "f":
+            raise bad(f"array {key!r} holds {value.dtype.name}, not floats")
+    t = log["t"]
+    if t.ndim != 1:
+        raise bad("array 't' is not one time per tick")
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        raise bad("its times t are not finite and increasing")
+    n = t.shape[0]
+    if log["lam"].ndim != 2:
+        raise bad("array 'lam' is not one row of multipliers per tick")
+    sizes["m"] = log["lam"].shape[1]
+    for key, width in _LOG_WIDTHS.items():
+        if key not in log:
+            continue
+        cols = None if width is None else sizes[width] if isinstance(width, str) else width
+        want: tuple[int, ...] = (n,) if cols is None else (n, cols)
+        if log[key].shape != want:
+            what = "one value" if cols is None else f"{cols} values"
+            raise bad(
+                f"array {key!r} has shape {log[key].shape}, not {want} (one row per tick of {what})"
+            )
+    for key, dim in _LOG_CONSTANTS.items():
+        shape = (sizes[dim] if isinstance(dim, str) else dim,)
+        if key in log and log[key].shape != shape:
+            raise bad(f"array {key!r} has shape {log[key].shape}, not {shape}")
     return log, meta
 
 
@@ -617,10 +774,13 @@ def load_run(path: str | Path) -> RunRecord:
     Raises:
         DamagedRun: One line saying what is missing or corrupt: no folder, no
             ``metrics.json`` (nothing written, or a run killed before its end), a
-            ``metrics.json`` that is not JSON or has no manifest, a file missing or not
-            matching the manifest, a log that does not load, a run still being written.
+            ``metrics.json`` that is not JSON, has no manifest, does not match its own sha256
+            or is not a run's record (types), a file missing or not matching the manifest, a
+            log that does not load or whose arrays are not the run's (dtype, widths, times),
+            a run still being written.
+        InvalidArgument: ``path`` is not a path (None, a number ...).
     """
-    p = Path(path)
+    p = Path(_path_text(path, "path"))
     if not p.is_dir():
         what = "does not exist" if not os.path.lexists(p) else "is not a folder"
         raise DamagedRun(str(path), f"{what}; give a folder written by simulate")
@@ -633,11 +793,12 @@ def load_run(path: str | Path) -> RunRecord:
             if not _flock(fd, fcntl.LOCK_SH, _LOCK_PATIENCE):
                 raise DamagedRun(str(p), "a run started writing into it; wait for it to finish")
         base = p
-        metrics = _read_manifest(p / PENDING_NAME / METRICS_NAME)
-        if metrics is not None:  # a committed run whose switch-over was cut short
+        found = _read_record(p / PENDING_NAME / METRICS_NAME)
+        if found is not None:  # a committed run whose switch-over was cut short
             base = p / PENDING_NAME
         else:
-            metrics = _load_metrics(p)
+            found = _load_metrics(p)
+        metrics = _check_record(p, *found)
 
         def where(name: str) -> Path:
             if base != p and os.path.lexists(base / name):
@@ -655,7 +816,7 @@ def load_run(path: str | Path) -> RunRecord:
     return RunRecord(p, metrics, log, meta, files)
 
 
-def _load_metrics(p: Path) -> dict[str, Any]:
+def _load_metrics(p: Path) -> tuple[dict[str, Any], bytes]:
     target = p / METRICS_NAME
     if not os.path.lexists(target):
         leftover = any(e.name.startswith(STAGING_PREFIX) for e in os.scandir(p))
@@ -665,15 +826,15 @@ def _load_metrics(p: Path) -> dict[str, Any]:
             else "nothing was written, or a run was killed before it finished"
         )
         raise DamagedRun(str(p), f"no {METRICS_NAME}: not a finished run ({why})", METRICS_NAME)
-    metrics = _read_manifest(target)
-    if metrics is None:
+    found = _read_record(target)
+    if found is None:
         if os.path.islink(target):
             problem = f"{METRICS_NAME} is a symbolic link, not a run's record"
         else:
             problem = f"{METRICS_NAME} is not valid JSON with a file manifest (damaged, or not "
             problem += "written by this version)"
         raise DamagedRun(str(p), f"{problem}; rerun simulate", METRICS_NAME)
-    return metrics
+    return found
 
 
 __all__ = [
