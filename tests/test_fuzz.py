@@ -18,6 +18,9 @@ README's "Errors" section. Seeded: the same cases run every time.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import random
 import re
 import shutil
@@ -30,6 +33,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from constrained_control.errors import DamagedRun
@@ -40,6 +44,7 @@ from conftest import ROBOTS, billion_laughs, stderr_lines
 SEED = 20261215
 PAPER = ROBOTS / "two_link" / "paper.toml"
 CONSTANT = ROBOTS / "two_link" / "paper_constant_layer.toml"
+BOX = ROBOTS / "two_link" / "paper_box.toml"
 TWO_LINK_URDF = ROBOTS / "two_link" / "two_link.urdf"
 #: The CLI bounds its messages at about this many characters (cli.MESSAGE_LIMIT and margin).
 MESSAGE_BOUND = 1500
@@ -326,3 +331,273 @@ def test_fuzz_two_runs_into_one_folder(tmp_path: Path) -> None:
             outcomes.append(outcome)
         assert load_run(out).metrics["status"] == "ok"
     _report("two runs into one folder", outcomes)
+
+
+# ------------------------------------------------------------------------- issue 23's probe
+# The command-line cases of the probe of main @ 72e5e69, kept as a seeded corpus: each was a
+# traceback, a lost run, a second error line, exit 0 for a refusal, or exit 143.
+def _write_record(folder: Path, metrics: dict) -> None:
+    """metrics.json with its own sha256 recomputed (a tamperer who knows the format)."""
+    out = {k: v for k, v in metrics.items() if k != "metrics_sha256"}
+    out["metrics_sha256"] = "0" * 64
+    text = json.dumps(out, indent=2) + "\n"
+    (folder / "metrics.json").write_text(
+        text.replace("0" * 64, hashlib.sha256(text.encode()).hexdigest())
+    )
+
+
+def _tamper_log(folder: Path, edit) -> None:
+    with np.load(folder / "log.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    edit(arrays)
+    with open(folder / "log.npz", "wb") as f:
+        np.savez(f, **arrays)
+    m = json.loads((folder / "metrics.json").read_text())
+    data = (folder / "log.npz").read_bytes()
+    m["files"]["log.npz"] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    _write_record(folder, m)
+
+
+def _record(edit):
+    def damage(folder: Path) -> None:
+        _write_record(folder, edit(json.loads((folder / "metrics.json").read_text())))
+
+    return damage
+
+
+def _nested(folder: Path) -> None:
+    text = (folder / "metrics.json").read_text().rstrip()[:-1]
+    (folder / "metrics.json").write_text(text + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}")
+
+
+def _flipped(folder: Path) -> None:
+    data = bytearray((folder / "metrics.json").read_bytes())
+    data[random.Random(SEED).randrange(len(data))] ^= 4
+    (folder / "metrics.json").write_bytes(bytes(data))
+
+
+def _other_robot(folder: Path) -> None:
+    m = json.loads((folder / "metrics.json").read_text())
+    m["run"]["spec"] = str(ROBOTS / "ur5_sphere.toml")
+    _write_record(folder, m)
+
+
+def _wider_q(arrays: dict) -> None:
+    arrays["q"] = np.hstack([arrays["q"], arrays["q"][:, :1]])
+
+
+def _text_t(arrays: dict) -> None:
+    arrays["t"] = arrays["t"].astype(str)
+
+
+TAMPERED = {
+    "metrics.json nested 100,000 deep": _nested,
+    "metrics.json edited (status)": lambda f: (f / "metrics.json").write_text(
+        (f / "metrics.json").read_text().replace('"status": "ok"', '"status": "diverged"')
+    ),
+    "metrics.json, one bit flipped": _flipped,
+    'run = "x"': _record(lambda m: m | {"run": "x"}),
+    "run.spec = 12345": _record(lambda m: m | {"run": m["run"] | {"spec": 12345}}),
+    "run.spec naming another robot": _other_robot,
+    "q of the wrong width": lambda f: _tamper_log(f, _wider_q),
+    "t as strings": lambda f: _tamper_log(f, _text_t),
+}
+
+
+def _replay_case(name: str, damage, complete: Path, folder: Path) -> Outcome:
+    out = folder / f"tampered-{abs(hash(name)) % 10**8}"
+    shutil.copytree(complete, out)
+    damage(out)
+    res = _cli("replay", str(out), "--seconds", "0")
+    outcome = classify(f"replay, {name}", res.returncode, res.stderr, None)
+    if outcome.kind != "refused":
+        return Outcome(outcome.case, "BAD", f"not refused ({outcome.kind}: {outcome.detail})")
+    return outcome
+
+
+def test_fuzz_tampered_run_folders(tmp_path: Path, complete_run: Path) -> None:
+    """``replay`` of a tampered folder: one line naming the damage (DamagedRun), exit 2."""
+    with ThreadPoolExecutor(JOBS) as pool:
+        outcomes = list(
+            pool.map(lambda c: _replay_case(c[0], c[1], complete_run, tmp_path), TAMPERED.items())
+        )
+    _report("tampered run folders", outcomes)
+    for o in outcomes:
+        assert any(w in o.detail for w in ("metrics.json", "log.npz", "describes another")), o
+
+
+def _unusual_names(folder: Path, joint: str, elbow: str, title: str) -> Path:
+    """The paper's arm with its shoulder named ``joint``, its elbow ``elbow`` and the spec
+    named ``title``."""
+    urdf = TWO_LINK_URDF.read_text().replace('"shoulder"', f'"{joint}"')
+    (folder / "two_link.urdf").write_text(urdf.replace('"elbow"', f'"{elbow}"'), "utf-8")
+    text = CONSTANT.read_text().replace(
+        'name = "paper_constant_layer"', "name = " + json.dumps(title)
+    )
+    text = text.replace("shoulder =", json.dumps(joint) + " =")
+    text = text.replace("elbow =", json.dumps(elbow) + " =")
+    text = text.replace('["elbow"]', json.dumps([elbow]))
+    spec = folder / "spec.toml"
+    spec.write_text(text, "utf-8")
+    return spec
+
+
+@pytest.mark.parametrize(
+    ("joint", "elbow", "title"),
+    [("关节" * 45, "elbow", "CJK"), ("$x$", "$\\frac{e$", "costs $\\sqrt{$")],
+    ids=["90-CJK-characters", "dollars"],
+)
+def test_fuzz_unusual_names_keep_their_run(tmp_path: Path, joint, elbow, title) -> None:
+    """A joint name of 90 CJK characters (a figure name over 255 bytes: exit 2, nothing
+    written) and ``$…$`` in names (read as mathtext: every figure skipped) run completely."""
+    spec = _unusual_names(tmp_path, joint, elbow, title)
+    out = tmp_path / "run"
+    res = _cli("simulate", str(spec), "--out", str(out), "--duration", "0.05", "--quiet")
+    outcome = classify(f"names {joint[:8]}…", res.returncode, res.stderr, out)
+    assert outcome.kind == "ok", outcome
+    run = load_run(out)
+    figures = [n for n in run.metrics["files"] if n.startswith("fig")]
+    assert len(figures) == 5 and run.metrics["warnings"] == [], run.metrics["warnings"]
+    assert all(len(n.encode()) <= 255 for n in figures)
+
+
+def _sweep_case(name: str, folder: Path, *extra: str, prepare=None) -> Outcome:
+    out = folder / f"sweep-{abs(hash(name)) % 10**8}"
+    if prepare is not None:
+        prepare(out)
+    t0 = time.monotonic()
+    res = _cli("sweep", str(BOX), "--runs", "2", "--out", str(out), "--quiet", *extra)
+    outcome = classify(f"sweep, {name}", res.returncode, res.stderr, None)
+    if "Exception ignored" in res.stderr:
+        return Outcome(outcome.case, "BAD", "a client's __del__ printed at exit")
+    if time.monotonic() - t0 > 60:
+        return Outcome(outcome.case, "BAD", f"took {time.monotonic() - t0:.0f} s")
+    return outcome
+
+
+def _corrupt_meta_runs(out: Path) -> None:
+    from constrained_control.sweep.store import SweepStore
+
+    with SweepStore(out) as store:
+        store.conn.execute("INSERT INTO meta (key, value) VALUES ('runs', 'many')")
+
+
+def _linked_db(out: Path) -> None:
+    out.mkdir()
+    (out.parent / "precious.sqlite").write_text("keep")
+    (out / "runs.sqlite").symlink_to(out.parent / "precious.sqlite")
+
+
+SWEEPS = [
+    ("--duration 1e-9", ("--duration", "1e-9"), None),
+    ("meta.runs corrupted", (), _corrupt_meta_runs),
+    ("runs.sqlite a symbolic link", (), _linked_db),
+    ("--scheduler foo", ("--scheduler", "foo"), None),
+    ("--scheduler ucx://", ("--scheduler", "ucx://1.2.3.4:1"), None),
+    ("--scheduler, a closed port", ("--scheduler", "tcp://127.0.0.1:1"), None),
+]
+
+
+def test_fuzz_sweep_refusals(tmp_path: Path) -> None:
+    """Each is refused before a run starts, in one line: a run length every run would refuse
+    (it was exit 0 with every row an error), a damaged or linked database (a ValueError; the
+    link was written through), a bad scheduler address (10 s more, then a traceback at exit)."""
+    with ThreadPoolExecutor(JOBS) as pool:
+        outcomes = list(
+            pool.map(lambda c: _sweep_case(c[0], tmp_path, *c[1], prepare=c[2]), SWEEPS)
+        )
+    _report("sweep refusals", outcomes)
+    assert all(o.kind == "refused" for o in outcomes), outcomes
+    assert (tmp_path / "precious.sqlite").read_text() == "keep"
+
+
+COMMAND_LINES = [
+    [],
+    ["bogus"],
+    ["simulate"],
+    ["simulate", str(PAPER), "--duration", "x"],
+    ["simulate", str(PAPER), "--seed", "1.5"],
+    ["simulate", str(PAPER), "--controller", "pid"],
+    ["sweep", str(PAPER)],
+    ["replay"],
+    ["simulate", str(PAPER), "--duration", "nan", "--out", "unused"],
+    ["simulate", str(PAPER), "--duration", "-1", "--out", "unused"],
+    ["simulate", str(PAPER), "--duration", "1e-9", "--out", "unused"],
+    ["simulate", str(PAPER), "--seed", "-5", "--out", "unused"],
+]
+
+
+def test_fuzz_command_lines_are_one_error_line(tmp_path: Path) -> None:
+    """argparse's refusals printed a usage block and a second prefix; now one line, exit 2."""
+
+    def case(argv: list[str]) -> Outcome:
+        res = subprocess.run(
+            [sys.executable, "-m", "constrained_control.cli", *argv],
+            capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path,
+        )  # fmt: skip
+        outcome = classify(f"argv {argv[:4]}", res.returncode, res.stderr, None)
+        if "usage:" in res.stderr or res.stdout:
+            return Outcome(outcome.case, "BAD", f"usage or output: {res.stderr[:200]}")
+        return outcome
+
+    with ThreadPoolExecutor(JOBS) as pool:
+        outcomes = list(pool.map(case, COMMAND_LINES))
+    _report("command lines", outcomes)
+    assert all(o.kind == "refused" for o in outcomes), outcomes
+    assert not (tmp_path / "unused").exists()
+
+
+def test_fuzz_out_under_a_symbolic_link_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    res = _cli("simulate", str(PAPER), "--out", str(tmp_path / "link" / "sub"), "--quiet")
+    outcome = classify("--out a_symlink/sub", res.returncode, res.stderr, None)
+    assert outcome.kind == "refused" and "symbolic link" in outcome.detail, outcome
+    assert list((tmp_path / "real").iterdir()) == []
+
+
+def test_fuzz_the_lock_is_taken_before_the_experiment_is_built(tmp_path: Path) -> None:
+    """A busy folder is refused first (it was refused only after the experiment was built: 12
+    s on a UR5); proof of the order: a spec that cannot be built, into a folder another
+    process holds, is refused for the lock, and nothing of it is left."""
+    from constrained_control.outputs import RunDirectory
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAPER.read_text().replace("radius = 1.414", "radius = -1.414"))
+    out = tmp_path / "busy"
+    with RunDirectory.open(out):
+        res = _cli("simulate", str(bad), "--out", str(out), "--quiet")
+    outcome = classify("busy folder", res.returncode, res.stderr, None)
+    assert outcome.kind == "refused", outcome
+    assert f"another run (pid {os.getpid()}) is writing into it" in outcome.detail, outcome
+    res = _cli("simulate", str(bad), "--out", str(tmp_path / "fresh"), "--quiet")
+    assert classify("bad spec", res.returncode, res.stderr, None).kind == "refused"
+    assert not (tmp_path / "fresh").exists()  # the folder made for a refused run is removed
+
+
+def _catches(pid: int, signum: int) -> bool:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) & (1 << (signum - 1)))
+    return False
+
+
+def test_fuzz_sigterm_while_the_package_loads_is_an_interrupt() -> None:
+    """A SIGTERM in the first second, before the CLI's handlers existed, exited 143 with no
+    line. Now the package records it from its first import (the process catches SIGTERM as
+    soon as ``/proc`` says so: sent then, no sleep), and the command ends as interrupted."""
+    for argv in (["inspect", str(PAPER)], ["simulate", str(PAPER), "--duration", "0.01"]):
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "constrained_control.cli", *argv],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not _catches(proc.pid, signal.SIGTERM):
+            assert proc.poll() is None and time.monotonic() < deadline, "SIGTERM never caught"
+            time.sleep(0.0005)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+        lines = [ln for ln in stderr_lines(err) if not ln.startswith("simulating ")]
+        assert proc.returncode == 130, (proc.returncode, err[-500:])
+        assert len(lines) == 1 and lines[0].startswith("error: interrupted"), lines

@@ -8,6 +8,7 @@ import json
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -279,3 +280,36 @@ def test_live_view_stops_drawing_when_the_viewer_does_not_answer() -> None:
     assert "the run went on" in view.failure
     view(0.5, zero, zero[:1], zero[:1])  # no more drawing (nor pacing) after a failure
     assert scene.shown == 1 and view.frames == 0
+
+
+@pytest.mark.parametrize("close", ["fin", "rst"])
+def test_clients_gone_without_a_close_frame_do_not_stall_the_server(drawn_server, close) -> None:
+    """A browser that vanishes without a websocket close frame made meshcat's server raise in
+    its write to it, leave the command unanswered, and the live view stop drawing for the rest
+    of the run (zmq.Again). Every command is answered; the clients still there get them."""
+    server, _ = drawn_server
+    vis = server.visualizer(timeout=3.0)
+    host = f"{LOOPBACK}:{server.port}"
+    gone = []
+    for _ in range(3):
+        s = socket.create_connection((LOOPBACK, server.port), timeout=10)
+        key = base64.b64encode(os.urandom(16)).decode()
+        s.sendall(
+            (
+                f"GET / HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+            ).encode()
+        )
+        assert _status(s.recv(4096)) == 101
+        gone.append(s)
+    for s in gone:
+        if close == "rst":
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        s.close()
+    for k in range(50):
+        vis[f"after_{k}"].set_object(g.Box([0.1, 0.1, 0.1]))  # zmq.Again if unanswered
+        T = np.eye(4)
+        T[0, 3] = 0.01 * k
+        vis[MARK].set_transform(T)
+    answer = _websocket(server.port, host)
+    assert _status(answer) == 101 and b"after_49" in answer

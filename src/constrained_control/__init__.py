@@ -10,7 +10,7 @@ loop) → :mod:`~constrained_control.outputs` and :mod:`~constrained_control.viz
 
 import typing as _typing
 
-from . import _cache
+from . import _cache, _early  # noqa: F401  (_early: a CLI records SIGINT, SIGTERM while it loads)
 
 _cache.configure_numba_cache()  # before any compiled function is defined: cache outside sources
 

@@ -2,7 +2,9 @@
 
 Every :class:`~constrained_control.errors.ConstrainedControlError` becomes one line on
 stderr (``error: ...``, at most :data:`MESSAGE_LIMIT` characters) and exit code 2, without a
-traceback.
+traceback; so does a command line argparse refuses (:class:`_Parser`: no usage block). SIGINT
+or SIGTERM at any moment — from the package's first import (:mod:`._early`) — ends as
+``error: interrupted ...`` and exit code 130.
 """
 
 from __future__ import annotations
@@ -10,17 +12,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
+import os
 import signal
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, NoReturn
 
-from . import __version__
+from . import __version__, _early
 from .errors import (
     ConstrainedControlError,
+    DamagedRun,
     OutputError,
     RunFailed,
     _clip,
@@ -52,7 +57,7 @@ class _Signals:
     true status)."""
 
     def __init__(self) -> None:
-        self.received: list[tuple[str, float]] = []
+        self.received: list[tuple[str, float]] = _early.take_over()  # while the package loaded
         self.armed = True
         self._disarmed_at = 0.0
 
@@ -98,6 +103,26 @@ class _Signals:
         return None
 
 
+def _check_number(name: str, value: float | None, zero: bool = False) -> None:
+    """Refuse a numeric option that is NaN, infinite, negative, or zero unless ``zero``."""
+    if value is not None and not (math.isfinite(value) and (value >= 0 if zero else value > 0)):
+        raise ConstrainedControlError(
+            f"{name} must be a finite number {'>=' if zero else '>'} 0 (got {bounded_repr(value)})"
+        )
+
+
+def _visual_bytes(robot: Any) -> int:
+    """The bytes of the robot's visual mesh files (what ``replay.html`` embeds)."""
+    seen: set[str] = set()
+    total = 0
+    for geom in robot.visual_model.geometryObjects:
+        path = str(getattr(geom, "meshPath", "") or "")
+        if path and path not in seen and os.path.isfile(path):
+            seen.add(path)
+            total += os.path.getsize(path)
+    return total
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import warnings
 
@@ -110,10 +135,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
         out_dir = default_out_dir(args.spec)
     check_out_dir(out_dir)  # a file, a link, a read-only folder, a bad name: refused now
+    _check_number("--duration", args.duration)
+    if args.seed is not None and args.seed < 0:
+        raise ConstrainedControlError(f"--seed must be a whole number >= 0 (got {args.seed})")
     if args.live and not args.speed > 0:
         raise ConstrainedControlError(
             f"--speed must be > 0 (got {bounded_repr(args.speed)}); try 1 or 2"
         )
+    if args.live:
+        _check_number("--speed", args.speed)
     signals = _Signals()
     signals.install(deferred=True)  # the modules load, C extensions included, uninterrupted
     from .control.controller import ChatteringWarning
@@ -122,27 +152,40 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     signals.arm()
 
-    exp = load_experiment(
-        args.spec, controller=args.controller, duration=args.duration, seed=args.seed
-    )
-    robot = exp.scenario.robot
-    # the replay draws both geometries: build them (and check their files) before the run
-    robot.visual_model, robot.collision_model  # noqa: B018
-    dyn = exp.scenario.dynamics
-    part = dyn.partition
-    assert part is not None
-    st = exp.settings
-    budget = check_run_budget(
-        st.duration,
-        st.rate,
-        substeps=st.substeps,
-        integrator=st.integrator,
-        nv=robot.nv,
-        p=dyn.n - dyn.m,
-        m=dyn.m,
-    )
+    # the folder's lock first: a second run into it is refused at once, not after the build
+    created = not os.path.lexists(out_dir)
+    rundir = RunDirectory.open(out_dir)
+    try:
+        exp = load_experiment(
+            args.spec, controller=args.controller, duration=args.duration, seed=args.seed
+        )
+        robot = exp.scenario.robot
+        # the replay draws both geometries: build them (and check their files) before the run
+        robot.visual_model, robot.collision_model  # noqa: B018
+        dyn = exp.scenario.dynamics
+        part = dyn.partition
+        assert part is not None
+        st = exp.settings
+        budget = check_run_budget(
+            st.duration,
+            st.rate,
+            substeps=st.substeps,
+            integrator=st.integrator,
+            nv=robot.nv,
+            p=dyn.n - dyn.m,
+            m=dyn.m,
+            mesh_bytes=_visual_bytes(robot),
+            urdf_bytes=len(exp.plant_urdf.encode("utf-8")),
+            task=exp.task is not None,
+        )
+        rundir.check_space(budget.disk_bytes)
+    except BaseException:
+        if created:
+            rundir.abandon()  # nothing of the refused run is left
+        rundir.close()
+        raise
     shown = _clip(str(out_dir))
-    with RunDirectory.open(out_dir, needed_bytes=budget.disk_bytes) as rundir:
+    with rundir:
         print(
             f"simulating {_clip(args.spec)}: {robot.name}, controller "
             f"{exp.description['controller']}, {exp.settings.duration:g} s at "
@@ -248,11 +291,12 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from .outputs import load_run
 
     run = load_run(args.dir)  # a damaged folder is refused before the heavy imports
+    _check_number("--seconds", args.seconds, zero=True)
     from .experiment import load_experiment
     from .viz.replay import build_animation, replay_fps
     from .viz.server import LoopbackServer, handle_termination
 
-    spec = run.metrics.get("run", {}).get("spec")
+    spec = run.metrics["run"].get("spec")  # a str or None (load_run checks it)
     if not spec or not Path(spec).is_file():
         raise RunFailed(
             f"{_clip(str(args.dir))}: its spec {bounded_repr(spec)} is gone; it is needed to "
@@ -262,6 +306,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     t = log["t"]
     duration = float(t[-1] + (t[1] - t[0])) if t.size >= 2 else None  # the span simulated
     exp = load_experiment(spec, duration=duration)
+    _check_same_robot(args.dir, run, exp)
     scene = exp.scene()
     handle_termination()
     with LoopbackServer() as server:
@@ -280,6 +325,23 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
     return 0
+
+
+def _check_same_robot(folder: str, run: Any, exp: Any) -> None:
+    """Refuse a run whose spec now describes another robot than the one its log moved."""
+    joints = list(exp.scenario.robot.joint_names)
+    part = exp.scenario.dynamics.partition
+    positions = list(part.position_names) if part is not None else []
+    logged, logged_positions = run.meta["joint_names"], run.meta["position_names"]
+    if joints != logged or positions != logged_positions:
+        raise DamagedRun(
+            folder,
+            f"its spec {bounded_repr(run.metrics['run']['spec'])} now describes another robot "
+            f"(joints {bounded_repr(joints)}, position coordinates {bounded_repr(positions)}) "
+            f"than its log (joints {bounded_repr(logged)}, position coordinates "
+            f"{bounded_repr(logged_positions)}); restore the spec or rerun simulate",
+            "metrics.json",
+        )
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -377,9 +439,21 @@ def _metrics_table(m: dict[str, object]) -> str:
     return "\n".join(lines)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, whose refusals are one ``error:`` line and exit code 2 (no usage
+    block, no second prefix); ``--help`` shows the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        text = " ".join(str(message)[: 4 * MESSAGE_LIMIT].split())
+        line = f"{self.prog}: {text}; see {self.prog} --help"
+        if len(line) > MESSAGE_LIMIT:
+            line = line[:MESSAGE_LIMIT] + "…"
+        self.exit(2, f"error: {line}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="constrained-control",
         description=(
             "Robot manipulators held to surfaces: load a URDF and a TOML scenario spec, build "
@@ -510,14 +584,16 @@ def _show_warning(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; return the exit code (0 ok, 2 bad input)."""
+    """Run the CLI; return the exit code (0 ok, 2 bad input, 130 interrupted)."""
     import warnings
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
     shown = warnings.showwarning
     warnings.showwarning = _show_warning
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        _take_signals()
+        parser = build_parser()
+        args = parser.parse_args(argv)
         return int(args.func(args))
     except ConstrainedControlError as exc:
         # one line, no echoed input longer than ~200 characters, and bounded as a whole
@@ -537,6 +613,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _interrupted(cause)
     finally:
         warnings.showwarning = shown
+        if _in_main_thread():
+            for signum, handler in handlers.items():
+                if handler is not None:
+                    signal.signal(signum, handler)
+
+
+def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def _take_signals() -> None:
+    """From here on SIGTERM, like SIGINT, raises KeyboardInterrupt (each command may install
+    its own handlers); one received while the package loaded (:mod:`._early`) raises now."""
+    received = _early.take_over()
+    if _in_main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, _raise_interrupt)
+    if received:
+        raise KeyboardInterrupt(f"{received[0][0]} while loading")
+
+
+def _in_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 def _interrupted(exc: KeyboardInterrupt) -> int:

@@ -182,6 +182,44 @@ def _check_args(
     return kinds
 
 
+def _check_paths(spec: Any, out: Any, client: Any) -> None:
+    """Refuse a spec or folder that is not a path, and a client that is not a Dask client."""
+    for name, value in (("spec", spec), ("out", out)):
+        if not isinstance(value, str | os.PathLike) or not isinstance(os.fspath(value), str):
+            raise InvalidArgument(name, "a path (str or pathlib.Path)", value)
+    if client is not None:
+        from distributed import Client
+
+        if not isinstance(client, Client):
+            raise InvalidArgument("client", "a distributed.Client (or None)", client)
+
+
+def _check_duration(scenario: Any, duration: float | None) -> None:
+    """Refuse, once and before any worker starts, a run length every run would refuse
+    (``--duration 1e-9``: fewer than two control ticks), as ``simulate`` does."""
+    from ..experiment import is_task_space, resolve_duration
+    from ..outputs.budget import check_run_budget
+
+    spec = scenario.spec
+    dyn = scenario.dynamics
+    if duration is None and spec.simulation.duration is None and is_task_space(scenario):
+        return  # the path's own duration and a settling second: checked by the warm-up
+    run_duration = resolve_duration(scenario, None, duration)
+    try:
+        check_run_budget(
+            run_duration,
+            spec.controller.rate,
+            substeps=spec.simulation.substeps,
+            integrator=spec.simulation.integrator,
+            nv=scenario.robot.nv,
+            p=dyn.n - dyn.m,
+            m=dyn.m,
+        )
+    except ConstrainedControlError as exc:
+        what = "--duration" if duration is not None else "[simulation] duration"
+        raise SweepError(f"{what}: {exc}; every run of the sweep would be refused") from exc
+
+
 @contextlib.contextmanager
 def _cluster(workers: int | None, scheduler: str | None, client: Any) -> Iterator[tuple[Any, str]]:
     """A Dask client: ``client`` as given, one of ``scheduler``, or of a new LocalCluster."""
@@ -192,9 +230,11 @@ def _cluster(workers: int | None, scheduler: str | None, client: Any) -> Iterato
 
     if scheduler is not None:
         t0 = time.monotonic()
+        _probe_scheduler(scheduler)  # a bad address or a closed port: refused without a Client
         try:
             cl = Client(scheduler, timeout=f"{CONNECT_TIMEOUT}s", set_as_default=False)
         except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            _abandon_client(exc)
             raise SchedulerUnreachable(
                 scheduler,
                 f"no Dask scheduler answered at {clip(repr(scheduler), 200)} within "
@@ -249,6 +289,84 @@ def _cluster(workers: int | None, scheduler: str | None, client: Any) -> Iterato
     finally:
         with contextlib.suppress(Exception):
             cluster.close(timeout=20)
+
+
+#: The Dask protocols a ``--scheduler`` address may use (TCP underneath).
+SCHEDULER_PROTOCOLS = ("tcp", "tls", "ws", "wss")
+
+
+def _probe_scheduler(address: str) -> None:
+    """Refuse an address that is malformed, of another protocol, or whose port does not
+    accept a TCP connection within :data:`CONNECT_TIMEOUT` — before a Dask client exists (a
+    client whose connection failed spends 10 s closing in its ``__del__`` and prints a
+    traceback there)."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    shown = clip(repr(address), 200)
+
+    def unreachable(why: str) -> SchedulerUnreachable:
+        return SchedulerUnreachable(
+            address,
+            f"no Dask scheduler answered at {shown} ({why}); start one with `dask scheduler` "
+            "or leave out --scheduler",
+        )
+
+    try:
+        protocol, location = parse_address(address, strict=True)
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise SchedulerUnreachable(
+            address,
+            f"--scheduler {shown} is not an address like tcp://host:8786 ({clip(str(exc), 200)})",
+        ) from exc
+    if protocol not in SCHEDULER_PROTOCOLS:
+        raise SchedulerUnreachable(
+            address,
+            f"--scheduler {shown} uses protocol {protocol!r}; give one of "
+            f"{', '.join(SCHEDULER_PROTOCOLS)} (e.g. tcp://host:8786)",
+        )
+    if not isinstance(port, int) or not 0 < port < 65536:
+        raise SchedulerUnreachable(
+            address, f"--scheduler {shown} needs a port from 1 to 65535 (e.g. tcp://host:8786)"
+        )
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
+            pass
+    except OSError as exc:
+        raise unreachable(clip(exc.strerror or type(exc).__name__, 200)) from exc
+    # then Dask's own handshake, with a deadline (a port that accepts and stays silent would
+    # hold a client's connection open without end)
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await connect(address, timeout=CONNECT_TIMEOUT)
+        await comm.close()
+
+    try:
+        asyncio.run(asyncio.wait_for(handshake(), CONNECT_TIMEOUT + 1.0))
+    except (OSError, TimeoutError, ValueError) as exc:
+        why = f"no Dask handshake within {CONNECT_TIMEOUT:.0f} s: {type(exc).__name__}"
+        raise unreachable(why) from exc
+
+
+def _abandon_client(exc: BaseException) -> None:
+    """Mark the client a failed ``Client(...)`` left behind as closed, so its ``__del__``
+    neither waits 10 s nor prints a traceback at exit."""
+    from distributed import Client
+
+    tb = exc.__traceback__
+    while tb is not None:
+        obj = tb.tb_frame.f_locals.get("self")
+        if isinstance(obj, Client):
+            with contextlib.suppress(Exception):
+                obj.status = "closed"
+                obj._loop_runner.stop()
+            return
+        tb = tb.tb_next
 
 
 def _fatal(report: dict[str, Any]) -> None:
@@ -470,6 +588,7 @@ def run_sweep(
     """
     t0 = time.perf_counter()
     kinds_arg = _check_args(runs, workers, seed, controllers, duration, scheduler)
+    _check_paths(spec, out, client)
     from .. import __version__
     from ..errors import SpecError, os_problem
     from ..spec import read_spec
@@ -507,6 +626,7 @@ def run_sweep(
             from ..scenario import load_scenario
 
             scenario = load_scenario(spec_path)
+            _check_duration(scenario, dur)
             robot = scenario.robot
             urdf_text = robot.urdf_text or ""
             store.check_meta({"urdf_sha256": _spec_digest(urdf_text.encode())})

@@ -14,7 +14,10 @@ The contract (README "Robustness sweeps"):
   writes, one transaction per finished run, so a kill at any moment (SIGTERM, SIGKILL, power
   loss) leaves every committed run and no half-written one;
 - ``DIR/.sweep.lock`` (``fcntl.flock``, released by the kernel when its holder dies) is held for
-  the whole sweep: a second sweep into the same folder is refused, naming the holder's pid.
+  the whole sweep: a second sweep into the same folder is refused, naming the holder's pid;
+- a ``runs.sqlite`` (or its ``-wal``, ``-shm`` or the lock) that is a symbolic link is refused,
+  never written through; a damaged ``meta`` or ``runs`` table (a ``runs`` count or a run number
+  that is not a number) is refused with one line naming it.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..errors import OutputError, OutputLocked, SweepMismatch, os_problem
+from ..errors import OutputError, OutputLocked, SweepMismatch, echo, os_problem
 from ..outputs.rundir import check_out_dir
 
 __all__ = ["DB_NAME", "META_KEYS", "SweepStore"]
@@ -82,6 +85,13 @@ class SweepStore:
         self.path = check_out_dir(out)
         shown = str(self.path)
         db = self.path / DB_NAME
+        for name in (DB_NAME, f"{DB_NAME}-wal", f"{DB_NAME}-shm", LOCK_NAME):
+            if os.path.islink(self.path / name):
+                raise OutputError(
+                    shown,
+                    f"its {name} is a symbolic link (the sweep would write through it); remove "
+                    "the link or give another --out",
+                )
         try:
             if self.path.is_dir() and not db.exists():
                 extra = [p.name for p in self.path.iterdir() if p.name != LOCK_NAME]
@@ -179,7 +189,18 @@ class SweepStore:
         stored = self.meta()
         for key in META_KEYS:
             if key in given and key in stored and stored[key] != given[key]:
-                raise SweepMismatch(str(self.path), _SHOWN.get(key, key), stored[key], given[key])
+                shown = stored[key] if isinstance(stored[key], str) else repr(stored[key])
+                raise SweepMismatch(str(self.path), _SHOWN.get(key, key), shown, given[key])
+        if "runs" in stored and not (
+            isinstance(stored["runs"], str)
+            and stored["runs"].isdigit()
+            and stored["runs"].isascii()
+        ):
+            raise OutputError(
+                str(self.path / DB_NAME),
+                f"its meta 'runs' holds {echo(stored['runs'])}, not a number of runs: the "
+                "database is damaged; give another --out",
+            )
         self.conn.execute("BEGIN IMMEDIATE")
         try:
             for key, value in given.items():
@@ -200,8 +221,22 @@ class SweepStore:
         return [r[1] for r in self.conn.execute("PRAGMA table_info(runs)").fetchall()]
 
     def done(self) -> set[tuple[int, str]]:
-        """The (run, controller) pairs stored."""
-        return {(int(r), str(c)) for r, c in self.conn.execute("SELECT run, controller FROM runs")}
+        """The (run, controller) pairs stored.
+
+        Raises:
+            OutputError: A row whose run is not a whole number or whose controller is not text
+                (a damaged database).
+        """
+        out = set()
+        for r, c in self.conn.execute("SELECT run, controller FROM runs"):
+            if not (isinstance(r, int) and isinstance(c, str)):
+                raise OutputError(
+                    str(self.path / DB_NAME),
+                    f"holds a row of run {echo(r)}, controller {echo(c)} (not a run number and "
+                    "a name): the database is damaged; give another --out",
+                )
+            out.add((r, c))
+        return out
 
     def insert(self, row: Mapping[str, Any]) -> None:
         """Store one finished run, in its own transaction (new columns added in it).

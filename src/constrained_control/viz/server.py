@@ -5,7 +5,12 @@ address) and answers any ``Host``. :func:`main` runs the same server (meshcat's 
 subclassed) with the HTTP listener bound to loopback (ZeroMQ is already bound to 127.0.0.1),
 403 for a ``Host`` or websocket ``Origin`` other than ``127.0.0.1:PORT`` or
 ``localhost:PORT`` (DNS rebinding), its output sent to /dev/null once it is up, and a watchdog
-that exits when the parent process is gone (also when it is an unreaped zombie).
+that exits when the parent process is gone (also when it is an unreaped zombie). A browser
+that goes away without a websocket close frame (a killed tab, a dropped connection) is dropped
+from the clients at the next command, and every command is answered: in meshcat's own server
+the write to that client raised, the command got no answer, and the toolkit's socket timed out
+(the live view stopped drawing for the rest of the run). Websockets are pinged every
+:data:`PING_INTERVAL` s and closed when silent for :data:`PING_TIMEOUT` s.
 meshcat's ZeroMQ port has no authentication: any local process can draw into the scene.
 :class:`LoopbackServer` starts it as a child process and stops it on ``close()``, on SIGTERM
 or SIGINT of the parent (the handlers are installed by :func:`handle_termination`), and at exit.
@@ -37,6 +42,9 @@ from ..errors import (
 )
 
 LOOPBACK = "127.0.0.1"
+#: Seconds between the server's websocket pings, and of silence before it closes one.
+PING_INTERVAL = 10.0
+PING_TIMEOUT = 30.0
 
 _LIVE_SCRIPT = """try {
   viewer.connect();
@@ -202,6 +210,8 @@ def main(argv: list[str] | None = None) -> None:
     """
     import tornado.ioloop
     import tornado.web
+    import tornado.websocket
+    import zmq
     from meshcat.servers import zmqserver
 
     args = sys.argv[1:] if argv is None else argv
@@ -223,6 +233,9 @@ def main(argv: list[str] | None = None) -> None:
         def check_origin(self, origin: str) -> bool:
             return urllib.parse.urlsplit(origin).netloc.lower() in hosts
 
+        def on_close(self) -> None:
+            self.bridge.websocket_pool.discard(self)  # may be gone already (a failed write)
+
     page = live_page().encode("utf-8")
 
     class LivePage(tornado.web.RequestHandler):
@@ -235,6 +248,30 @@ def main(argv: list[str] | None = None) -> None:
             self.write(page)
 
     class LoopbackBridge(zmqserver.ZMQWebSocketBridge):
+        def _send(self, websocket: Any, data: bytes) -> None:
+            try:
+                websocket.write_message(data, binary=True)
+            except tornado.websocket.WebSocketClosedError:  # gone without a close frame
+                self.websocket_pool.discard(websocket)
+
+        def forward_to_websockets(self, frames: list[bytes]) -> None:
+            _, _, data = frames
+            for websocket in list(self.websocket_pool):
+                self._send(websocket, data)
+
+        def send_scene(self, websocket: Any) -> None:
+            for node in zmqserver.walk(self.tree):
+                for data in (node.object, *node.properties, node.transform, node.animation):
+                    if data is not None:
+                        self._send(websocket, data)
+
+        def handle_zmq(self, frames: list[bytes]) -> None:
+            try:
+                super().handle_zmq(frames)
+            except Exception as exc:  # answer anyway: an unanswered request stalls the client
+                with contextlib.suppress(zmq.ZMQError):  # (already answered: the state says so)
+                    self.zmq_socket.send(f"error: {type(exc).__name__}".encode())
+
         def make_app(self) -> Any:
             app: Any = tornado.web.Application(
                 [
@@ -245,7 +282,9 @@ def main(argv: list[str] | None = None) -> None:
                         {"path": zmqserver.VIEWER_ROOT, "default_filename": zmqserver.VIEWER_HTML},
                     ),
                     (r"/", GuardedWebSocket, {"bridge": self}),
-                ]
+                ],
+                websocket_ping_interval=PING_INTERVAL,
+                websocket_ping_timeout=PING_TIMEOUT,
             )
             listen = app.listen
 
@@ -280,6 +319,8 @@ if __name__ == "__main__":
 
 __all__ = [
     "LOOPBACK",
+    "PING_INTERVAL",
+    "PING_TIMEOUT",
     "LoopbackServer",
     "allowed_hosts",
     "handle_termination",
