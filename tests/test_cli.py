@@ -363,3 +363,38 @@ def test_an_interrupt_wrapped_by_a_library_is_an_interrupt(monkeypatch, capsys) 
     monkeypatch.setattr(cli, "_cmd_inspect", broken)
     with pytest.raises(ImportError, match="something else"):
         cli.main(["inspect", "x.toml"])
+
+
+def test_argparse_refusals_are_one_error_line(capsys) -> None:
+    """argparse printed a usage block and a second ``prog: error:`` prefix; now one line."""
+    from constrained_control import cli
+
+    for argv in (["simulate"], ["inspect", "a.toml", "--bogus"], ["sweep", "a.toml"], []):
+        with pytest.raises(SystemExit) as info:
+            cli.main(argv)
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: constrained-control"), err
+        assert "usage:" not in err and "--help" in lines[0]
+
+
+def test_only_a_command_line_process_records_signals_while_loading(monkeypatch) -> None:
+    """The package's first import records SIGINT/SIGTERM in the CLI's process only (any other
+    program keeps its handlers); the CLI then ends as interrupted (tests/test_fuzz.py)."""
+    import signal
+
+    from constrained_control import _early
+
+    cases = [
+        (["python", "-m", "constrained_control.cli", "inspect", "a"], ["-m"], True),
+        (["python", "/b/constrained-control", "simulate"], ["/b/constrained-control"], True),
+        (["python", "-m", "constrained_control.viz.server", "1"], ["-m"], False),
+        (["python", "-m", "pytest"], ["/venv/bin/pytest"], False),
+        (["python", "script.py"], ["script.py"], False),
+    ]  # fmt: skip
+    for orig, argv, expected in cases:
+        monkeypatch.setattr(sys, "orig_argv", orig)
+        monkeypatch.setattr(sys, "argv", argv)
+        assert _early.cli_process() is expected, orig
+    assert signal.getsignal(signal.SIGTERM) is not _early._record  # pytest imported it

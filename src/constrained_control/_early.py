@@ -38,20 +38,19 @@ def _record(signum: int, frame: FrameType | None) -> None:
 
 
 def install() -> bool:
-    """Record SIGINT and SIGTERM from now on, in a command-line process whose handlers are
-    the defaults; whether it does."""
+    """Record SIGINT and SIGTERM from now on, in a command-line process, each while its
+    handler is the default; whether it does."""
     global _recording
     if _recording or threading.current_thread() is not threading.main_thread():
         return _recording
     if not cli_process():
         return False
     defaults = (signal.SIG_DFL, signal.default_int_handler)
-    if any(signal.getsignal(s) not in defaults for s in _SIGNALS):
-        return False
-    for s in _SIGNALS:
-        signal.signal(s, _record)
-    _recording = True
-    return True
+    for s in _SIGNALS:  # an ignored one (SIGINT of a background job) stays ignored
+        if signal.getsignal(s) in defaults:
+            signal.signal(s, _record)
+            _recording = True
+    return _recording
 
 
 def take_over() -> list[tuple[str, float]]:

@@ -629,7 +629,8 @@ def _take_signals() -> None:
     received = _early.take_over()
     if _in_main_thread():
         for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, _raise_interrupt)
+            if signal.getsignal(signum) is not signal.SIG_IGN:  # nohup's stay ignored
+                signal.signal(signum, _raise_interrupt)
     if received:
         raise KeyboardInterrupt(f"{received[0][0]} while loading")
 
